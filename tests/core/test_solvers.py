@@ -56,9 +56,13 @@ def test_backends_agree(block):
     np.testing.assert_allclose(X[:, 1], 2 * xs["cholmod"], rtol=1e-10, atol=1e-14)
 
 
-def test_solve_many_reuse_equals_direct_solves(block):
+@pytest.mark.parametrize("trailing", [True, False], ids=["trailing-block", "dense-solves"])
+def test_solve_many_reuse_equals_direct_solves(block, trailing, monkeypatch):
     model, faces = block
     cases = _cases(model, faces)
+    if not trailing:  # without the ctypes binding: Schur complement by back-substitutions
+        monkeypatch.setenv("STRESSRELIEF_NO_CHOLMOD_C", "1")
+    assert (solvers._cholmod_c() is not None) == trailing
     # block elimination reuse on: force the reuse path by pretending factoring is very costly
     solver = solvers.MultiCaseSolver(model.K, "cholmod")
     solver.factor_time_hint = 1e9
@@ -67,6 +71,8 @@ def test_solve_many_reuse_equals_direct_solves(block):
     # one factorization serves all five distinct fixed sets
     assert solver.n_factorizations == 1, model.last_solver_choice
     assert sum(c.startswith("shared") for c in model.last_solver_choice) == 4
+    via = "Ω" if trailing else "solves"
+    assert all(via in c for c in model.last_solver_choice[1:]), model.last_solver_choice
     for case, sol in zip(cases, sols):
         direct = fem.Model(model.nodes, model.tets, model.material, backend="scipy").solve(
             case.fixed, case.gravity, case.nodal_forces, case.face_tractions)
@@ -89,6 +95,62 @@ def test_solve_many_default_choice_is_consistent(block):
     ref = fresh.solve(cases[2].fixed, cases[2].gravity, face_tractions=cases[2].face_tractions)
     np.testing.assert_allclose(sols[2].displacement, ref.displacement, rtol=0,
                                atol=1e-9 * np.abs(ref.displacement).max())
+
+
+def test_ordered_factor_and_trailing_inverse(block):
+    """A given order (free dofs only, a block kept last) solves like the plain factorization,
+    and the trailing block gives exactly the Ω×Ω block of K_ff⁻¹."""
+    model, _ = block
+    K = model.K
+    n = K.shape[0]
+    fixed = np.repeat(model.nodes[:, 0] < 1e-9, 3)
+    free = np.flatnonzero(~fixed)
+    rng = np.random.default_rng(3)
+    omega = np.sort(rng.choice(free, 40, replace=False))
+    rest = rng.permutation(np.setdiff1d(free, omega))   # any order is valid, just slower
+    order = np.concatenate([rest, omega])
+    Kff = K[free][:, free].toarray()
+    b = rng.standard_normal((len(free), 3))
+    ref = np.linalg.solve(Kff, b)
+    f = solvers.factorize(K, "cholmod", order=order, trailing=len(omega))
+    x = f.solve(b)
+    assert np.abs(x - ref).max() < 1e-9 * np.abs(ref).max()
+    G = f.trailing_inverse()
+    assert G is not None and G.shape == (40, 40)
+    pos = np.searchsorted(free, omega)
+    Gref = np.linalg.inv(Kff)[np.ix_(pos, pos)]
+    assert np.abs(G - Gref).max() < 1e-9 * np.abs(Gref).max()
+    f.close()
+    # the other back-ends take the same order argument (as the sorted subset)
+    xs = solvers.factorize(K, "scipy", order=order).solve(b)
+    assert np.abs(xs - ref).max() < 1e-9 * np.abs(ref).max()
+    # not positive definite through the ctypes path: a clear error, no crash
+    with pytest.raises(InputError, match="not positive definite"):
+        solvers.factorize(K, "cholmod", order=np.arange(n))
+
+
+def test_trailing_plan_follows_cost_model(block):
+    """A case shares the base's factorization iff the Schur block it adds costs less than the
+    factorization it saves; Ω holds the newly fixed dofs and the free neighbours of freed ones."""
+    model, faces = block
+    cases = _cases(model, faces)
+    masks = [np.repeat(np.isin(np.arange(len(model.nodes)), c.fixed), 3) for c in cases]
+    base, other = masks[2], masks[3]
+    solver = solvers.MultiCaseSolver(model.K, "cholmod")
+    om = solver._omega(base, other)
+    assert np.all(om[other & ~base]) and not np.any(om & base)
+    freed = np.flatnonzero(base & ~other)
+    nb = np.zeros(model.n_dofs, dtype=bool)
+    nb[model.K[freed].indices] = True
+    assert np.array_equal(om, (other & ~base) | (nb & ~base))
+    n_free = model.n_dofs - int(base.sum())
+    cost = solver._trailing_cost(int(om.sum()), n_free)
+    assert cost > 0
+    for hint, shared in ((10 * cost, True), (0.1 * cost, False)):
+        solver.factor_time_hint = hint
+        omega, _, chosen, later = solver._plan_trailing(base, [(other, [3])])
+        assert bool(chosen) == shared and bool(later) != shared
+        assert np.array_equal(omega, om if shared else np.zeros_like(om))
 
 
 def test_missing_cholmod_falls_back(monkeypatch, block):
