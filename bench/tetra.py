@@ -2,21 +2,24 @@
 """Benchmark: tetrahedral meshing with TetGen against fTetWild on the shared test models.
 
 Run:  /usr/bin/python3 bench/tetra.py [--models bunny,dragon] [--backends tetgen,ftetwild]
-                                      [--timeout-s 300] [--json FILE]
+                                      [--mesh-size MM] [--timeout-s 300] [--json FILE]
 
 Each model in /work/shared/models/*.stl is read with ``surface.load_file``, scaled so its
 largest bounding-box extent is 100 mm and checked with ``surface.validate``. Both backends then
-mesh that same surface at the same mesh size, ``tetmesh.default_mesh_size`` (about 150k
-quadratic dofs), through ``tetmesh.tetrahedralize`` (analysis-surface simplification on, the
-bounded-effort fTetWild settings of ``surface.ftetwild_tets``). Every run is a child process of
+mesh that same surface through ``tetmesh.tetrahedralize`` (analysis-surface simplification on,
+the bounded-effort fTetWild settings of ``surface.ftetwild_tets``): TetGen with the default
+mesh size (no size given: the core's first guess, corrected by re-meshing until the mesh lands
+in ``tetmesh.DOFS_BUDGET``, 100k-300k quadratic dofs), then fTetWild at the size TetGen ended
+with (``--mesh-size MM`` fixes the size for both). Every run is a child process of
 its own, killed after ``--timeout-s`` seconds and then reported as a timeout.
 
-Per model and backend it prints: input triangles, analysis-surface triangles, mesh size, tets,
-nodes (10-node tets), dofs, wall seconds of the ``tetrahedralize`` call (simplification, mesher,
-raising to quadratic, Jacobian check), the mesher's own seconds, tets per wall second, and the
-ratio TetGen tets/s over fTetWild tets/s measured in the same run (the peer). Failures (an
-exception from the core, a crash, a timeout) appear as a row with a one-line message. Progress
-goes to stderr, the table to stdout; ``--json FILE`` also writes every measurement.
+Per model and backend it prints: input triangles, analysis-surface triangles, mesh size, sizing
+rounds, tets, nodes (10-node tets), dofs, min dihedral angle, wall seconds of the
+``tetrahedralize`` call (simplification, mesher, raising to quadratic, Jacobian check), the
+mesher's own seconds, tets per wall second, and the ratio TetGen tets/s over fTetWild tets/s
+measured in the same run (the peer). Failures (an exception from the core, a crash, a timeout)
+appear as a row with a one-line message. Progress goes to stderr, the table to stdout; ``--json
+FILE`` also writes every measurement.
 """
 
 import argparse
@@ -100,7 +103,8 @@ def worker(npz, backend, out_json):
     out = {"backend": backend}
     t0, c0 = time.perf_counter(), time.process_time()
     try:
-        mesh = tetmesh.tetrahedralize(surf, mesh_size_mm=float(d["mesh_size_mm"]),
+        h = float(d["mesh_size_mm"])
+        mesh = tetmesh.tetrahedralize(surf, mesh_size_mm=h if h > 0 else None,
                                       backend=backend, progress=Progress(label), simplify=True)
     except Exception as err:  # a benchmark row, not a crash: record the one-line message
         out.update(error=one_line(err), wall_s=time.perf_counter() - t0)
@@ -153,10 +157,10 @@ def prepare(path):
     surf = surface_mod.validate(v * scale, f)
     h = tetmesh.default_mesh_size(surf)
     return surf, {"input_tris": int(len(surf.faces)), "scale": scale,
-                  "volume_mm3": surf.volume_mm3, "mesh_size_mm": h}
+                  "volume_mm3": surf.volume_mm3, "first_guess_mm": h}
 
 
-def bench_model(path, backends, timeout_s, workdir):
+def bench_model(path, backends, timeout_s, workdir, mesh_size_mm=None):
     name = os.path.splitext(os.path.basename(path))[0]
     t0 = time.perf_counter()
     try:
@@ -166,20 +170,29 @@ def bench_model(path, backends, timeout_s, workdir):
         log(f"[{name}] input failed: {msg}")
         return [{"model": name, "backend": b, "error": f"input: {msg}"} for b in backends]
     log(f"[{name}] {info['input_tris']} triangles, scale {info['scale']:.4g}, "
-        f"mesh size {info['mesh_size_mm']:.3f} mm (prepared in {time.perf_counter() - t0:.1f} s)")
-    npz = os.path.join(workdir, f"{name}.npz")
-    np.savez(npz, vertices=surf.vertices, faces=surf.faces, name=name,
-             mesh_size_mm=info["mesh_size_mm"])
+        f"first-guess mesh size {info['first_guess_mm']:.3f} mm "
+        f"(prepared in {time.perf_counter() - t0:.1f} s)")
+    # TetGen first: with no size given it picks the default, which fTetWild then reuses
+    h = mesh_size_mm or 0.0  # 0: the core's default
     rows = []
-    for backend in backends:
+    for backend in sorted(backends, key=lambda b: b != "tetgen"):
+        if backend != "tetgen" and not h:
+            h = info["first_guess_mm"]
+        npz = os.path.join(workdir, f"{name}_{backend}.npz")
+        np.savez(npz, vertices=surf.vertices, faces=surf.faces, name=name, mesh_size_mm=h)
         log(f"[{name}] {backend} ...")
         out = run_child(npz, backend, workdir, timeout_s)
-        row = {"model": name, **info, **out}
+        row = {"model": name, **info, "mesh_size_mm": h or None, **out}
         if "summary" in out:
             s = out["summary"]
             row.update(tets=s["tets"], nodes=s["nodes"], dofs=s["dofs"],
+                       mesh_size_mm=s["mesh_size_mm"],
+                       rounds=int(s["timings_s"].get("sizing_rounds", 1)),
+                       min_dihedral_deg=s["min_dihedral_deg"],
                        mesher_s=s["timings_s"].get(backend),
                        tets_per_s=s["tets"] / out["wall_s"])
+            if backend == "tetgen" and not h:
+                h = s["mesh_size_mm"]
             log(f"[{name}] {backend}: {s['tets']} tets in {out['wall_s']:.1f} s")
         else:
             log(f"[{name}] {backend} FAILED: {row['error']}")
@@ -198,9 +211,9 @@ def _fmt_row(cells, widths):
 
 
 def print_table(rows, timeout_s):
-    hdr = ["model", "backend", "in tris", "ana tris", "h mm", "tets", "nodes", "dofs",
-           "wall s", "mesher s", "tets/s", "TG/fTW"]
-    widths = [9, 8, 7, 8, 5, 9, 9, 9, 7, 8, 7, 6]
+    hdr = ["model", "backend", "in tris", "ana tris", "h mm", "rnd", "tets", "nodes", "dofs",
+           "min dih", "wall s", "mesher s", "tets/s", "TG/fTW"]
+    widths = [9, 8, 7, 8, 5, 3, 9, 9, 9, 7, 7, 8, 7, 6]
     print(_fmt_row(hdr, widths))
     for r in rows:
         cells = [r["model"], r["backend"]]
@@ -209,18 +222,23 @@ def print_table(rows, timeout_s):
             continue
         cells += [f"{r['input_tris']:,}"]
         if "tets" not in r:
-            cells += ["-", f"{r['mesh_size_mm']:.2f}"]
+            h = r.get("mesh_size_mm")
+            cells += ["-", f"{h:.2f}" if h else "auto"]
             print(_fmt_row(cells, widths[:5]) + f"  FAILED {r['error']}")
             continue
         ratio = r.get("tetgen_over_ftetwild")
-        cells += [f"{r['analysis_tris']:,}", f"{r['mesh_size_mm']:.2f}", f"{r['tets']:,}",
-                  f"{r['nodes']:,}", f"{r['dofs']:,}", f"{r['wall_s']:.2f}",
+        cells += [f"{r['analysis_tris']:,}", f"{r['mesh_size_mm']:.2f}", str(r["rounds"]),
+                  f"{r['tets']:,}", f"{r['nodes']:,}", f"{r['dofs']:,}",
+                  f"{r['min_dihedral_deg']:.2f}", f"{r['wall_s']:.2f}",
                   f"{r['mesher_s']:.2f}", f"{r['tets_per_s']:,.0f}",
                   f"{ratio:.2f}" if ratio is not None and r["backend"] == "tetgen" else ""]
         print(_fmt_row(cells, widths))
-    note = (f"Models scaled to {TARGET_EXTENT_MM:g} mm largest extent; h = default mesh size "
-            "(same for both backends). in tris = validated input surface, ana tris = analysis "
-            "surface after simplification; nodes and dofs of the 10-node mesh. wall s = the "
+    note = (f"Models scaled to {TARGET_EXTENT_MM:g} mm largest extent; h = mesh size used: "
+            "TetGen's default (first guess re-meshed into the dof budget, rnd = meshing rounds) "
+            "and the same h for fTetWild, unless --mesh-size was given. min dih = smallest "
+            "dihedral angle (deg) of the corner tets. in tris = validated input surface, "
+            "ana tris = analysis surface after simplification; nodes and dofs of the 10-node "
+            "mesh. wall s = the "
             "tetrahedralize() call in the child process (simplify + mesher + P2 + Jacobian "
             "check), mesher s = TetGen or fTetWild alone; tets/s = tets / wall s; TG/fTW = "
             "TetGen tets/s over fTetWild tets/s on the same model in this run. fTetWild runs "
@@ -250,6 +268,8 @@ def main(argv=None):
                     help="comma-separated subset of " + ",".join(BACKENDS))
     ap.add_argument("--timeout-s", type=float, default=300.0,
                     help="kill a run after this many seconds (default 300)")
+    ap.add_argument("--mesh-size", type=float, help="mesh size in mm for every model and "
+                    "backend (default: TetGen's default, reused by fTetWild)")
     ap.add_argument("--json", help="also write the measurements here")
     ap.add_argument("--worker", nargs=3, metavar=("NPZ", "BACKEND", "OUT_JSON"),
                     help=argparse.SUPPRESS)
@@ -273,16 +293,19 @@ def main(argv=None):
         ap.error(f"unknown backend(s) {bad}; choose from {list(BACKENDS)}")
     if args.timeout_s <= 0:
         ap.error("--timeout-s must be positive")
+    if args.mesh_size is not None and not args.mesh_size > 0:
+        ap.error("--mesh-size must be positive")
     meta = {"date": time.strftime("%Y-%m-%d %H:%M:%S"), "host": platform.node(),
             "cpus": os.cpu_count(), "load_avg_start": os.getloadavg(),
             "python": sys.version.split()[0], "versions": _versions(),
             "timeout_s": args.timeout_s, "target_extent_mm": TARGET_EXTENT_MM,
-            "target_dofs": tetmesh.DEFAULT_TARGET_DOFS}
+            "target_dofs": tetmesh.DEFAULT_TARGET_DOFS, "dofs_budget": tetmesh.DOFS_BUDGET,
+            "mesh_size_mm": args.mesh_size}
     rows = []
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="sr_tetra_") as wd:
         for name in names:
-            rows += bench_model(paths[name], backends, args.timeout_s, wd)
+            rows += bench_model(paths[name], backends, args.timeout_s, wd, args.mesh_size)
     meta["total_s"] = time.perf_counter() - t0
     meta["load_avg_end"] = os.getloadavg()
     log(f"done in {meta['total_s']:.0f} s")

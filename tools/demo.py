@@ -7,7 +7,9 @@ The example is made in code: a heavy ball on a thin neck standing on a base plat
 figure the paper's dragon-held-by-its-head case is about (paper §1, Fig. 1). Each stage writes
 its files into demo-out/ and adds its section to demo-out/summary.json (STAGES): the tet mesh
 (issue 2), the printability analysis and its report (issue 4), the thickened model and the
-correction report (issue 5); demo-out/example.FCStd holds every object.
+correction report (issue 5: the example is printable as built and comes back unchanged; the
+built-in weak figure is the one that gets thickened); demo-out/example.FCStd holds every
+object.
 
 freecadcmd quirks (shared/notes/freecad-0.20.md §0): ``__name__`` is not "__main__", and a
 script that raises is run a second time with exit code 0 - so everything is wrapped and the
@@ -133,7 +135,40 @@ def stage_correct(ctx):
     return summary
 
 
-STAGES = [("tetra", stage_tetra), ("analysis", stage_analyze), ("correction", stage_correct)]
+def stage_correct_weak(ctx):
+    """Issue 5 on a figure that does break: the built-in weak figure (a heavy body on a 3 mm
+    neck, held by its small head) is thickened until every case passes ->
+    weak_figure.stl, weak_figure_corrected.stl and its correction report."""
+    import trimesh
+
+    import stressrelief
+    from stressrelief.core import examples, optimize
+    from stressrelief.core.progress import StderrProgress
+    from stressrelief.freecad import convert
+
+    surf = examples.weak_figure(max_edge_mm=4.5)  # as tests/core/test_optimize.py
+    trimesh.Trimesh(surf.vertices, surf.faces, process=False).export(
+        os.path.join(OUT_DIR, "weak_figure.stl"))
+    obj = ctx["doc"].addObject("Mesh::Feature", "WeakFigure")
+    obj.Mesh = convert.arrays_to_mesh(surf.vertices, surf.faces)
+    options = stressrelief.analysis_options(material="PLA", lambda_=0.2, orientations=1,
+                                            grips=2, mesh_size=10.0)
+    result = optimize.correct(surf, options, methods=("thicken",), max_iterations=4,
+                              progress=StderrProgress())
+    path = os.path.join(OUT_DIR, "weak_figure_corrected.stl")
+    stressrelief.write_corrected(path, result)
+    stressrelief.add_correction(result, ctx["doc"], source=obj)
+    summary = {"passed": bool(result.passed), "message": result.message,
+               "table": result.table_row(), "corrections": result.corrections,
+               "files": ["weak_figure.stl", os.path.basename(path)]}
+    summary["report"], summary["report_error"] = _try_report(
+        lambda: stressrelief.write_correction_report(
+            os.path.join(OUT_DIR, "correction_weak_figure"), result), "correction")
+    return summary
+
+
+STAGES = [("tetra", stage_tetra), ("analysis", stage_analyze), ("correction", stage_correct),
+          ("correction_weak_figure", stage_correct_weak)]
 
 
 def main():

@@ -46,12 +46,14 @@ def solid_block(size_mm=(40.0, 30.0, 20.0)):
 
 
 def weak_figure(body_mm=(50.0, 40.0, 40.0), neck_length_mm=25.0, neck_diameter_mm=3.0,
-                head_mm=16.0, segments=24):
+                head_mm=16.0, segments=24, max_edge_mm=MAX_EDGE_MM):
     """Body box, a horizontal round neck along −X from the body's top edge, a cubic head.
 
     Body: x in [0, bx], y centred, z in [0, bz]. Neck axis at height bz − 6 mm, from the head
     (x < −neck_length) to the body (x = 0). Held by the head, the body's weight bends the neck.
-    ``neck_region`` below gives the neck's box for tests.
+    ``neck_region`` below gives the neck's box for tests. ``max_edge_mm``: longest facet edge
+    (the correction tests use 4.5 mm: with 3 mm facets a thickened figure meshes to 217k tets at
+    a 10 mm mesh size, minutes per candidate evaluation; with 4.5 mm, 23k).
     """
     bx, by, bz = body_mm
     body = _box(body_mm, (0.0, -by / 2, 0.0))
@@ -61,7 +63,7 @@ def weak_figure(body_mm=(50.0, 40.0, 40.0), neck_length_mm=25.0, neck_diameter_m
     # cylinder is along +Z from z = 0: turn it to +X, overlap 1 mm into head and body
     neck = neck.rotate((0.0, 90.0, 0.0)).translate((-neck_length_mm - 1.0, 0.0, zc))
     head = _box((head_mm,) * 3, (-neck_length_mm - head_mm, -head_mm / 2, zc - head_mm / 2))
-    return _surface(body + neck + head)
+    return _surface(body + neck + head, max_edge_mm)
 
 
 def weak_figure_neck_region(body_mm=(50.0, 40.0, 40.0), neck_length_mm=25.0,

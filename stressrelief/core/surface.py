@@ -15,7 +15,10 @@ Units: mm for lengths, mm² for areas, mm³ for volumes. Everything is vectorize
 
 import importlib.util
 import os
-import threading
+import shutil
+import subprocess
+import sys
+import tempfile
 import time
 from dataclasses import dataclass
 
@@ -556,45 +559,152 @@ def _ftetwild_module():
     return module
 
 
+def python_executable():
+    """A Python interpreter that can run the core in a child process (same version as this one).
+
+    Inside FreeCAD both ``sys.executable`` and ``sys._base_executable`` are ``freecadcmd`` or
+    ``FreeCAD`` (measured on 0.20.2), which would start a second FreeCAD, so only names starting
+    with "python" count; then ``python3.X`` / ``python3`` next to ``sys.base_prefix`` (FreeCAD's
+    Python on Debian is /usr/bin/python3.11) and on PATH. The version must match: the child
+    loads the same compiled extensions (numpy, pytetwild).
+    """
+    ver = f"python{sys.version_info[0]}.{sys.version_info[1]}"
+    cands = [sys.executable, getattr(sys, "_base_executable", None)]
+    for name in (ver, f"python{sys.version_info[0]}"):
+        cands += [os.path.join(sys.base_prefix, "bin", name), shutil.which(name)]
+    for c in cands:
+        if c and os.path.basename(c).startswith("python") and os.access(c, os.X_OK):
+            if c == sys.executable or os.path.basename(c) == ver or \
+                    _python_version(c) == sys.version_info[:2]:
+                return c
+    raise InputError(f"No {ver} interpreter found to run fTetWild in; install {ver}.",
+                     defect="missing_dependency")
+
+
+def _python_version(exe):
+    try:
+        out = subprocess.run([exe, "-c", "import sys; print(*sys.version_info[:2])"],
+                             capture_output=True, text=True, timeout=30, check=True).stdout
+        return tuple(int(x) for x in out.split())
+    except (OSError, ValueError, subprocess.SubprocessError):
+        return None
+
+
+#: ``python -c`` program of the fTetWild child: ask the kernel to kill it with its parent (it
+#: cannot watch the parent itself while fTetWild holds its GIL), then run :func:`_ftetwild_child`
+_CHILD_CODE = """\
+import ctypes, os, signal, sys
+try:
+    ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
+except (OSError, AttributeError):
+    pass
+if os.getppid() != int(sys.argv[3]):
+    sys.exit(3)
+sys.path.insert(0, sys.argv[4])
+from stressrelief.core import surface
+surface._ftetwild_child(sys.argv[1], sys.argv[2])
+"""
+
+
+def _ftetwild_call(mod, v, f, params):
+    """The one pytetwild call, in the child or in-process: the same arguments either way."""
+    return mod.tetrahedralize_mesh(
+        v, f, True, False, 0.05, float(params[0]), float(params[1]), float(params[2]), False,
+        int(params[3]), int(params[4]), 6, True, False, False,
+        np.empty((0, 3), dtype=np.float64), np.empty((0, 4), dtype=np.int32),
+        np.empty(0, dtype=np.float64))
+
+
+def _ftetwild_child(in_npz, out_npz):
+    """Child process: read the input, run fTetWild, write nodes and tets (or the error)."""
+    d = np.load(in_npz)
+    try:
+        nodes, tets = _ftetwild_call(_ftetwild_module(), d["vertices"], d["faces"],
+                                     d["params"])
+        out = {"nodes": np.asarray(nodes), "tets": np.asarray(tets)}
+    except Exception as err:  # reported by the parent as one line
+        out = {"error": np.array(f"{type(err).__name__}: {err}")}
+    tmp = out_npz + ".part.npz"
+    np.savez(tmp, **out)
+    os.replace(tmp, out_npz)  # the parent never sees a half-written file
+
+
+def _run_ftetwild_child(v, f, params, progress, stage, est):
+    """Run fTetWild in a child Python process; report progress; kill it on cancel.
+
+    pytetwild keeps the GIL for the whole call, so in a thread neither the progress callback nor
+    a cancel (the callback raising :class:`errors.Cancelled`) could run until it returned. In
+    a child process the parent stays free: it polls every 0.25 s, reports an estimated
+    fraction, and kills the child if the callback raises (or on KeyboardInterrupt).
+    """
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    with tempfile.TemporaryDirectory(prefix="sr_ftetwild_") as wd:
+        in_npz, out_npz = os.path.join(wd, "in.npz"), os.path.join(wd, "out.npz")
+        np.savez(in_npz, vertices=v, faces=f, params=np.asarray(params, dtype=np.float64))
+        with open(os.path.join(wd, "stderr.txt"), "w+b") as err_file:
+            cmd = [python_executable(), "-c", _CHILD_CODE, in_npz, out_npz, str(os.getpid()),
+                   root]
+            t0 = time.perf_counter()
+            # own session: a Ctrl-C in the terminal reaches only the parent, which kills it
+            proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                    stderr=err_file, start_new_session=True)
+            try:
+                report(progress, stage, 0.0)
+                while True:
+                    try:
+                        rc = proc.wait(timeout=0.25)
+                        break
+                    except subprocess.TimeoutExpired:
+                        pass
+                    frac = 0.95 * (1.0 - np.exp(-(time.perf_counter() - t0) / est))
+                    report(progress, stage, frac)
+            finally:
+                if proc.poll() is None:  # cancelled or interrupted: never leave it running
+                    proc.kill()
+                    proc.wait()
+            err_file.seek(0)
+            err_text = err_file.read().decode("utf-8", "replace").strip().splitlines()
+        if rc != 0 or not os.path.exists(out_npz):
+            why = f"killed by signal {-rc}" if rc < 0 else f"exit status {rc}"
+            last = f": {err_text[-1]}" if err_text else ""
+            raise InputError(f"fTetWild crashed on this mesh ({why}{last}); check the input "
+                             "file.", defect="repair_failed")
+        with np.load(out_npz) as out:
+            if "error" in out:
+                raise InputError(f"fTetWild failed on this mesh ({out['error']}); check the "
+                                 "input file.", defect="repair_failed")
+            return out["nodes"], out["tets"]
+
+
 def ftetwild_tets(vertices, faces, edge_length_mm=None, epsilon_rel=2e-3, num_opt_iter=10,
                   stop_energy=20.0, progress=None, stage="fTetWild", expected_s=None,
-                  num_threads=1):
+                  num_threads=1, in_process=False):
     """Run fTetWild with bounded effort; return (nodes (N,3) mm, tets (M,4) positive orientation).
 
     Bounded effort: envelope ``epsilon_rel`` = 2e-3 of the bbox diagonal (fTetWild default 1e-3),
     at most ``num_opt_iter`` = 10 optimisation passes (default 80) and stop energy 20 (default
-    10). fTetWild runs in a worker thread; ``progress`` gets an estimated fraction meanwhile.
+    10). fTetWild runs in a child process (:func:`_run_ftetwild_child`), so ``progress`` gets
+    an estimated fraction meanwhile and can cancel it, and a crash of fTetWild (it segfaults on
+    a single triangle) is an InputError instead of the end of FreeCAD. ``in_process`` makes the
+    same call here (no progress, no cancel; the tests compare). fTetWild itself is not
+    bit-reproducible: repeated runs on one input differ by a few % in tet count.
     """
-    mod = _ftetwild_module()
     v = np.ascontiguousarray(vertices, dtype=np.float64)
     f = np.ascontiguousarray(faces, dtype=np.uint32)
     diag = _diag(v)
-    result = {}
-
-    def work():
-        try:
-            result["out"] = mod.tetrahedralize_mesh(
-                v, f, True, False, 0.05, float(edge_length_mm or 0.0), float(epsilon_rel),
-                float(stop_energy), False, int(num_threads), int(num_opt_iter), 6, True, False,
-                False,
-                np.empty((0, 3), dtype=np.float64), np.empty((0, 4), dtype=np.int32),
-                np.empty(0, dtype=np.float64))
-        except Exception as err:  # reported below as one line
-            result["err"] = err
-
+    params = (float(edge_length_mm or 0.0), float(epsilon_rel), float(stop_energy),
+              int(num_threads), int(num_opt_iter))
     est = expected_s or max(2.0, 2e-4 * len(f) + (0.0 if not edge_length_mm else
                                                    1e-5 * (diag / edge_length_mm) ** 3))
-    t0 = time.perf_counter()
-    worker = threading.Thread(target=work, daemon=True)
-    worker.start()
-    report(progress, stage, 0.0)
-    while worker.is_alive():
-        worker.join(0.25)
-        report(progress, stage, 0.95 * (1.0 - np.exp(-(time.perf_counter() - t0) / est)))
-    if "err" in result:
-        raise InputError(f"fTetWild failed on this mesh ({result['err']}); check the input "
-                         "file.", defect="repair_failed") from result["err"]
-    nodes, tets = result["out"]
+    if in_process:
+        try:
+            nodes, tets = _ftetwild_call(_ftetwild_module(), v, f, params)
+        except Exception as err:  # one line for the user
+            raise InputError(f"fTetWild failed on this mesh ({err}); check the input file.",
+                             defect="repair_failed") from err
+    else:
+        _ftetwild_module()  # a missing install is reported here, not as a child crash
+        nodes, tets = _run_ftetwild_child(v, f, params, progress, stage, est)
     nodes = np.asarray(nodes, dtype=np.float64)
     tets = np.asarray(tets, dtype=np.int64)
     if len(tets) == 0:
@@ -670,8 +780,12 @@ def manifold_tet_set(tets, max_rounds=20):
     return tets
 
 
-def split_long_edges(vertices, faces, max_edge_mm, max_rounds=30):
+def split_long_edges(vertices, faces, max_edge_mm, max_rounds=30, should_split=None):
     """Split every edge longer than ``max_edge_mm`` at its midpoint until none is (conforming).
+
+    ``should_split(vertices, edges (E,2), lengths (E,)) -> (E,) bool`` replaces the length test
+    (e.g. refine only where a displacement field varies fast); original vertices keep their
+    indices, new ones are appended.
 
     Each round splits the long edges of the whole mesh at once; a face with 1, 2 or 3 split
     edges becomes 2, 3 (the quad cut along its shorter diagonal) or 4 faces, so neighbours
@@ -686,7 +800,8 @@ def split_long_edges(vertices, faces, max_edge_mm, max_rounds=30):
         uniq, inv = np.unique(e, axis=0, return_inverse=True)
         inv = inv.reshape(-1, 3)
         length = np.linalg.norm(v[uniq[:, 1]] - v[uniq[:, 0]], axis=1)
-        long_ = length > max_edge_mm
+        long_ = (length > max_edge_mm if should_split is None
+                 else np.asarray(should_split(v, uniq, length), dtype=bool))
         if not long_.any():
             break
         mid = np.full(len(uniq), -1)
@@ -924,7 +1039,7 @@ def surface_deviation(original, simplified, mesh_size_mm, n_samples=6000, n_thic
 
 
 def simplify_for_analysis(surface, mesh_size_mm, hausdorff_frac=0.1, thickness_tol=0.10,
-                          seed=0, progress=None, return_stats=False):
+                          seed=0, progress=None, return_stats=False, accept=None):
     """Decimate ``surface`` to an analysis budget without erasing thin features.
 
     Budget: triangles of edge ≈ mesh size, i.e. faces ≈ 2.3 × area / mesh_size² (at least 500).
@@ -935,7 +1050,9 @@ def simplify_for_analysis(surface, mesh_size_mm, hausdorff_frac=0.1, thickness_t
     samples (thinner than 3 × mesh size) changes by ≤ ``thickness_tol`` relative on their median
     (the sampled measure itself scatters by ~10 % at the 95th percentile, so p95 is only
     reported), and the thinnest 1 % stays within ``thickness_tol`` — a thin leg stays a leg;
-    (3) the result passes :func:`validate` (watertight, manifold, no self-intersection).
+    (3) the result passes :func:`validate` (watertight, manifold, no self-intersection) and
+    ``accept(surface)`` if given (the mesher's own check: TetGen also refuses faces that
+    touch without crossing, which :func:`self_intersections` lets pass on purpose).
     If any fails, the reduction is bisected towards 0 (up to 5 tries) and the largest accepted
     reduction wins; if none passes the original is returned. ``return_stats`` also returns the
     measured numbers.
@@ -957,7 +1074,7 @@ def simplify_for_analysis(surface, mesh_size_mm, hausdorff_frac=0.1, thickness_t
         report(progress, "simplify", step / 5)
         stats["tries"] += 1
         ok, cand, dev = _try_simplify(fast_simplification, surface, r, h, hausdorff_frac,
-                                      thickness_tol, seed, reference)
+                                      thickness_tol, seed, reference, accept)
         stats.setdefault("rejected", [])
         if ok:
             best, best_stats, lo = cand, dev, r
@@ -976,21 +1093,97 @@ def simplify_for_analysis(surface, mesh_size_mm, hausdorff_frac=0.1, thickness_t
     return (best, stats) if return_stats else best
 
 
+def _defect_vertices(vertices, faces):
+    """Vertex ids around the defects :func:`validate` would reject, found without raising.
+
+    Edges not on exactly two faces, vertices joining separate fans, every body but the one with
+    most faces, and faces crossing another. Empty when the mesh bounds one clean solid.
+    """
+    faces = _drop_degenerate(np.asarray(faces, dtype=np.int64))
+    if len(faces) < 4:
+        return np.unique(faces)
+    he, face_of, uniq, inverse, counts = _edges(faces)
+    bad = [uniq[counts != 2].ravel(),
+           _nonmanifold_vertices(faces, he, face_of, inverse, counts)]
+    label = _bodies(faces, int(faces.max()) + 1)
+    _, label = np.unique(label, return_inverse=True)
+    if label.max() > 0:
+        bad.append(faces[label != np.argmax(np.bincount(label))].ravel())
+    if not any(len(b) for b in bad):
+        bad.append(faces[self_intersections(vertices, faces)].ravel())
+    return np.unique(np.concatenate(bad)).astype(np.int64)
+
+
+def decimate(surface, reduction, max_rounds=6, min_kept=0.8):
+    """Quadric decimation (fast_simplification) that never pinches the surface.
+
+    fast_simplification collapses edges without the link condition, so a few collapses can
+    join two sheets along an edge or at a vertex, pinch off a sliver body or fold faces through
+    each other (measured on the dragon: 1-8 non-manifold edges at every reduction from 6 % to
+    90 %). A valid result is returned as it is. Otherwise the defects are located
+    (:func:`_defect_vertices`), every collapse that merged an original vertex into a defective
+    vertex or one within two rings of it is dropped from the collapse history, and the rest are
+    replayed; repeated until the result is valid. The surface near a defect then stays at input
+    resolution - a local, conservative change. Returns a validated :class:`Surface`, or None
+    if ``max_rounds`` did not suffice or the reduction reached is below ``min_kept`` ×
+    ``reduction``.
+    """
+    import fast_simplification
+
+    v = np.ascontiguousarray(surface.vertices, dtype=np.float64)
+    f = np.ascontiguousarray(surface.faces, dtype=np.int32)
+    pts, tris, collapses = fast_simplification.simplify(v, f, float(reduction),
+                                                        return_collapses=True)
+    collapses = np.asarray(collapses)
+    # the decimation itself first: the replay places merged vertices a little differently
+    # (up to 4e-5 mm on spot) and that alone can make faces cross (weak figure at 60 %:
+    # valid as decimated, 153 crossing vertices as replayed)
+    pts, tris = np.asarray(pts, dtype=np.float64), np.asarray(tris, dtype=np.int64)
+    bad = _defect_vertices(pts, tris)
+    if len(bad) == 0:
+        try:  # the crossing check just ran in _defect_vertices: not twice
+            return validate(pts, tris, check_self_intersections=False)
+        except InputError:  # e.g. coincident vertices merged by validate
+            pass
+    for _ in range(max_rounds):
+        if len(collapses) == 0:
+            return None
+        pts, tris, vmap = fast_simplification.replay_simplification(v, f, collapses)
+        pts, tris = np.asarray(pts, dtype=np.float64), np.asarray(tris, dtype=np.int64)
+        if 1.0 - len(tris) / len(f) < min_kept * reduction:
+            # defects all over (the weak figure's flat fans at 96 %: 24 of 13.7k collapses
+            # were left): that is no decimation at this reduction, and rounds only drop more
+            return None
+        bad = _defect_vertices(pts, tris)
+        if len(bad) == 0:
+            try:  # the crossing check just ran in _defect_vertices: not twice
+                return validate(pts, tris, check_self_intersections=False)
+            except InputError:  # e.g. coincident vertices merged by validate: give up
+                return None
+        # two rings around each defect: dropping only the defect's own collapses often just
+        # moves the pinch next door (measured: 4-8 rounds instead of 2-5)
+        for _ in range(2):
+            mark = np.zeros(len(pts), dtype=bool)
+            mark[bad] = True
+            bad = np.unique(tris[mark[tris].any(axis=1)])
+        hit = np.isin(np.asarray(vmap), bad)
+        collapses = collapses[~(hit[collapses[:, 0]] | hit[collapses[:, 1]])]
+    return None
+
+
 def _try_simplify(fast_simplification, surface, reduction, h, hausdorff_frac, thickness_tol,
-                  seed, reference):
-    # Quadric decimation occasionally leaves a few non-manifold edges or a crossing (seen on
-    # the dragon); which reductions do is erratic, so nearby reductions are tried as well.
+                  seed, reference, accept=None):
+    # which reductions leave defects that the replay in decimate() cannot remove is erratic,
+    # so a nearby reduction is tried as well
     cand = None
-    for r in (reduction, reduction - 0.01, reduction + 0.01, reduction - 0.02):
+    for r in (reduction, reduction - 0.02):
         if not 0.0 < r < 1.0:
             continue
-        pts, tris = fast_simplification.simplify(surface.vertices.astype(np.float64),
-                                                 surface.faces.astype(np.int32), float(r))
-        try:
-            cand = validate(np.asarray(pts, dtype=np.float64), np.asarray(tris, dtype=np.int64))
+        cand = decimate(surface, r)
+        if cand is not None and accept is not None and not accept(cand):
+            cand = None
+        if cand is not None:
             break
-        except InputError:
-            continue
     if cand is None:
         return False, None, None
     dev = surface_deviation(surface, cand, h, seed=seed, reference=reference)

@@ -200,11 +200,17 @@ class TetMesh:
 
 
 # --------------------------------------------------------------------------- sizing
-#: measured: TetGen "pq1.5/12a" gives ≈ 1.6 tets per max-volume bound a (calibrated on
-#: bunny/dragon/spot at 100 mm; see bench/tetra.py), and a P2 mesh has ≈ 1.45 nodes per tet
-TETS_PER_MAXVOL = 4.3
+#: measured (bench/tetra.py, TetGen "pq1.5/12Ma", the 8 shared models at 100 mm and their
+#: default size): the median number of tets per max-volume bound a. The spread is large (2.9
+#: spot - 16 plane, whose thin wings force tets far below the bound), so the first guess is
+#: only a start: :func:`tetrahedralize` measures and re-meshes (see :data:`DOFS_BUDGET`).
+TETS_PER_MAXVOL = 5.3
+#: a P2 mesh has ≈ 1.45 nodes per tet (corners + one node per edge)
 NODES_PER_TET10 = 1.45
-DEFAULT_TARGET_DOFS = 150_000
+#: the aim (geometric middle of the budget) and the accepted range of quadratic dofs when no
+#: mesh size is given
+DEFAULT_TARGET_DOFS = 170_000
+DOFS_BUDGET = (100_000, 300_000)
 
 
 def max_tet_volume(mesh_size_mm):
@@ -213,16 +219,39 @@ def max_tet_volume(mesh_size_mm):
 
 
 def default_mesh_size(surf, target_dofs=DEFAULT_TARGET_DOFS):
-    """Mesh size (mm) that lands near ``target_dofs`` quadratic dofs for this volume.
+    """First guess of the mesh size (mm) that lands near ``target_dofs`` quadratic dofs.
 
     dofs ≈ 3 · NODES_PER_TET10 · tets, tets ≈ TETS_PER_MAXVOL · V / (h³/(6√2)) → solve for h.
     Capped at 1/4 of the smallest bbox extent so flat models still get several layers.
+    :func:`tetrahedralize` corrects it from the measured count when it misses the budget.
     """
     volume = abs(surf.volume_mm3)
     tets = target_dofs / (3.0 * NODES_PER_TET10)
     h = (TETS_PER_MAXVOL * volume * 6.0 * np.sqrt(2.0) / tets) ** (1.0 / 3.0)
     ext = np.ptp(surf.vertices, axis=0)
     return float(min(h, 0.25 * ext.min()))
+
+
+def quadratic_dofs(tets4):
+    """3 × (corners + edges) of linear tets: the dofs of their 10-node mesh, without building it."""
+    tets4 = np.asarray(tets4, dtype=np.int64)
+    n = np.int64(tets4.max()) + 1
+    e = np.sort(tets4[:, TET10_EDGES].reshape(-1, 2), axis=1)
+    return 3 * int(len(np.unique(tets4)) + len(np.unique(e[:, 0] * n + e[:, 1])))
+
+
+def next_mesh_size(sizes, dofs, target=DEFAULT_TARGET_DOFS):
+    """Next mesh size towards ``target`` dofs from the (size, dofs) pairs measured so far.
+
+    dofs ∝ h^-p: p = 3 when the volume bound drives the count, nearer 2 where the surface or
+    thin walls do (the plane's wings). The first step assumes 3; later steps take p from the
+    last two measurements (secant in log-log), clamped to [1.5, 4] against noise.
+    """
+    p = 3.0
+    if len(sizes) >= 2 and sizes[-1] != sizes[-2] and dofs[-1] > 0 and dofs[-2] > 0:
+        p = -np.log(dofs[-1] / dofs[-2]) / np.log(sizes[-1] / sizes[-2])
+        p = float(np.clip(p, 1.5, 4.0)) if np.isfinite(p) else 3.0
+    return float(sizes[-1] * (dofs[-1] / target) ** (1.0 / p))
 
 
 # --------------------------------------------------------------------------- backends
@@ -244,8 +273,10 @@ def _quiet_stdout():
 
 
 #: the tet volume must equal the surface volume to this relative tolerance (TetGen keeps the
-#: boundary; see :func:`tetrahedralize`)
-VOLUME_RTOL = 1e-7
+#: boundary; see :func:`tetrahedralize`). 1e-6 is the bound the tests hold every mesh to; a
+#: thickened weak figure merged with 5e-7 and was refused at 1e-7, and the M / Y fall-backs
+#: then took 500 s instead of 4 s
+VOLUME_RTOL = 1e-6
 
 
 def tetgen_switches(mesh_size_mm, radius_edge=1.5, min_dihedral_deg=12.0, preserve_surface=False,
@@ -255,10 +286,11 @@ def tetgen_switches(mesh_size_mm, radius_edge=1.5, min_dihedral_deg=12.0, preser
     ``merge_coplanar=False`` adds M: TetGen then keeps every input triangle as its own facet
     instead of merging neighbours within 0.1° of coplanar. Merging lets TetGen re-triangulate a
     planar face, which is what keeps quality refinement bounded on CAD-like surfaces whose flat
-    faces are fans of long slivers (measured on the built-in weak figure, 124 triangles: 8.6k
-    tets without M, 107k tets with a 0.015° min dihedral with M). On a decimated curved surface,
-    though, merging moves the boundary by a little (relative volume change 3e-6 on the bunny),
-    so :func:`tetrahedralize` retries with M when the volume check fails.
+    faces are fans of long slivers (measured on the weak figure as manifold3d makes it, 124
+    triangles: 8.6k tets without M, 107k tets with a 0.015° min dihedral with M). On a
+    decimated curved surface, though, merging moves the boundary by a little (relative volume
+    change 3e-6 on the bunny), so :func:`tetrahedralize` retries with M when the volume check
+    fails.
     ``preserve_surface`` adds Y (no Steiner points on the boundary).
     """
     sw = f"pq{radius_edge:g}/{min_dihedral_deg:g}"
@@ -271,21 +303,67 @@ def tetgen_switches(mesh_size_mm, radius_edge=1.5, min_dihedral_deg=12.0, preser
     return sw + "Q"
 
 
-def _tetgen_cascade(surf, mesh_size_mm, radius_edge, min_dihedral_deg, preserve_surface):
-    """TetGen with coplanar facets merged; with M if that moved the boundary; with Y (no
-    boundary Steiner points) if TetGen fails. Returns (nodes, tets4, switches used).
+#: a surface whose triangles have a corner angle below this (deg) goes to Y first: TetGen 1.6
+#: stops with an internal error (``split_subface``, ``locate_point_walk``) after 12-21 s on
+#: the bunny's analysis surface (4 needle triangles, smallest angle 0.002°) unless Y forbids
+#: splitting boundary triangles; the other 6 models have no angle below 1.2° and mesh with M
+NEEDLE_ANGLE_DEG = 0.5
+#: merging coplanar facets is tried first only when at least this fraction of the edges join
+#: faces coplanar within 0.1° (CAD-like flat faces made of long slivers, see
+#: :func:`tetgen_switches`). Decimated curved surfaces have 0.2-8 %, and on all 7 shared
+#: models measured the merged try moved the boundary (volume off by 1e-5 - 5e-4 relative,
+#: Steiner points up to 0.66 × mesh size off the surface) and was thrown away
+COPLANAR_EDGE_FRACTION = 0.2
 
-    TetGen 1.6 stops with an internal error (``split_subface``, ``locate_point_walk``) on some
-    valid decimated surfaces (the bunny at 100 mm) whatever the quality bound; Y keeps the
-    surface triangles as they are, which avoids that code path.
+
+def coplanar_edge_fraction(surf):
+    """Fraction of the surface's edges whose two faces are coplanar within 0.1°."""
+    n = surface_mod._face_unit_normals(surf.vertices, surf.faces)
+    he, face_of, _, inverse, counts = surface_mod._edges(surf.faces)
+    i, j = surface_mod._manifold_pairs(he, face_of, inverse, counts)
+    cos = np.einsum("ij,ij->i", n[face_of[i]], n[face_of[j]])
+    return float(np.mean(cos > np.cos(np.radians(0.1)))) if len(cos) else 0.0
+
+
+def smallest_triangle_angle(surf):
+    """Smallest corner angle (deg) of the surface's triangles."""
+    t = surf.vertices[surf.faces]
+    smallest = 180.0
+    for k in range(3):
+        a, b = t[:, (k + 1) % 3] - t[:, k], t[:, (k + 2) % 3] - t[:, k]
+        c = np.einsum("ij,ij->i", a, b) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1)
+                                           + 1e-300)
+        smallest = min(smallest, float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))).min()))
+    return smallest
+
+
+def _tetgen_cascade(surf, mesh_size_mm, radius_edge, min_dihedral_deg, preserve_surface):
+    """TetGen with the switches that work on this surface. Returns (nodes, tets4, switches).
+
+    Three variants: coplanar facets merged (see :func:`tetgen_switches`); M, every input
+    triangle kept; M with Y, no Steiner points on the boundary. A failing try costs far more
+    than a good one, so the order depends on the input: merged first only on CAD-like
+    surfaces (:func:`coplanar_edge_fraction`), and accepted only if it kept the volume; Y
+    first on other input with needle triangles (:func:`smallest_triangle_angle`), where TetGen
+    1.6 stops with an internal error (``split_subface``, ``locate_point_walk``) whatever the
+    quality bound - the bunny at 100 mm, after 21 s merged and 12 s with M, while Y, which
+    keeps the surface triangles as they are, took 0.4 s.
     """
     vol = abs(surf.volume_mm3)
-    tries = [dict(merge_coplanar=True), dict(merge_coplanar=False),
-             dict(merge_coplanar=False, preserve_surface=True)]
+    merged, plain, keep = (dict(merge_coplanar=True), dict(merge_coplanar=False),
+                           dict(merge_coplanar=False, preserve_surface=True))
     if preserve_surface:
-        tries = tries[2:]
+        tries = [keep]
+    elif coplanar_edge_fraction(surf) >= COPLANAR_EDGE_FRACTION:
+        # CAD-like: slivers in flat fans (the weak figure's smallest angle is 0.03°) are
+        # re-triangulated by the merge, so they are no reason for Y
+        tries = [merged, plain, keep]
+    elif smallest_triangle_angle(surf) < NEEDLE_ANGLE_DEG:
+        tries = [keep, plain, merged]
+    else:
+        tries = [plain, keep, merged]
     last = None
-    for k, kw in enumerate(tries):
+    for kw in tries:
         sw = tetgen_switches(mesh_size_mm, radius_edge, min_dihedral_deg,
                              preserve_surface=kw.get("preserve_surface", False),
                              merge_coplanar=kw["merge_coplanar"])
@@ -294,10 +372,26 @@ def _tetgen_cascade(surf, mesh_size_mm, radius_edge, min_dihedral_deg, preserve_
         except InputError as err:
             last = err
             continue
-        if k == 0 and abs(_linear_volume(nodes, tets4) - vol) > VOLUME_RTOL * vol:
+        if kw["merge_coplanar"] and abs(_linear_volume(nodes, tets4) - vol) > VOLUME_RTOL * vol:
+            last = InputError("TetGen moved the boundary of this surface; try --repair.",
+                              defect="tetgen_failed")
             continue
         return nodes, tets4, sw
     raise last
+
+
+def _tetgen_accepts(surf):
+    """TetGen recovers this surface as a PLC (``pQ``, no refinement: 0.1-0.3 s at 20k faces).
+
+    A decimation can leave faces that touch without crossing (measured: the weak figure at
+    10 mm), which :func:`surface.validate` accepts on purpose (scans have them near holes)
+    but TetGen rejects as self-intersections; such a candidate is not used.
+    """
+    try:
+        _tetgen_tets(surf.vertices, surf.faces, "pQ")
+    except InputError:
+        return False
+    return True
 
 
 def _linear_volume(nodes, tets4):
@@ -326,17 +420,31 @@ def _tetgen_tets(v, f, switches):
     return nodes, elems[:, :4]
 
 
+#: meshing rounds at most when no mesh size is given (the shared models use 1-4)
+MAX_SIZING_ROUNDS = 7
+
+
 def tetrahedralize(surface, mesh_size_mm=None, backend="tetgen", progress=None, snap=None,
                    simplify=True, radius_edge=1.5, min_dihedral_deg=12.0,
                    preserve_surface=False):
     """Mesh the inside of a closed :class:`surface.Surface` with 10-node tets.
 
-    ``mesh_size_mm``: target tet edge (mm); None picks :func:`default_mesh_size` (≈150k dofs).
+    ``mesh_size_mm``: target tet edge (mm). None lands the mesh in :data:`DOFS_BUDGET`
+    (100k-300k quadratic dofs): :func:`default_mesh_size` is the first guess; with TetGen the
+    dofs are counted and, if outside the budget, the size is corrected (:func:`next_mesh_size`)
+    and the surface meshed again, up to :data:`MAX_SIZING_ROUNDS` times (the mesh nearest the
+    aim is kept). A surface simplified for a finer size is reused for a coarser one (it meets
+    the tighter bounds), so growing the size costs TetGen runs only. When the count is over the
+    budget and hardly follows the size (the surface's detail or thin walls drive it, not the
+    volume bound: dragon, plane), TetGen switches to Y and the size is searched again. The
+    tets per volume bound vary 6x between models, and no cheap surface measure predicted it,
+    so measuring is the reliable way; fTetWild gets the first guess only (a second fTetWild
+    run costs more than it saves).
     If the surface is much finer than the mesh size (``simplify``), the analysis surface is
     :func:`surface.simplify_for_analysis` of it (bounded Hausdorff and thickness change).
-    ``backend``: "tetgen" (quality switches ``pq1.5/12``, max volume h³/(6√2), coplanar
-    facets merged unless that changes the volume, see
-    :func:`tetgen_switches`) or "ftetwild" (bounded effort, see :func:`surface.ftetwild_tets`).
+    ``backend``: "tetgen" (quality switches ``pq1.5/12``, max volume h³/(6√2), the variant
+    chosen by :func:`_tetgen_cascade`) or "ftetwild" (bounded effort, in a child process, see
+    :func:`surface.ftetwild_tets`).
     Linear tets are raised to C3D10 by :func:`quadratic_from_linear`; ``snap(points) -> points``
     (optional) moves boundary edge midpoints onto a curved exact surface (e.g. a Part shape).
     Every element is checked for positive det J at 4 Gauss points and 4 corners.
@@ -344,34 +452,81 @@ def tetrahedralize(surface, mesh_size_mm=None, backend="tetgen", progress=None, 
     if backend not in ("tetgen", "ftetwild"):
         raise InputError(f"Unknown meshing backend '{backend}': use 'tetgen' or 'ftetwild'.",
                          defect="option")
-    timings = {}
+    timings = {"simplify": 0.0, backend: 0.0}
     t0 = time.perf_counter()
+    auto = mesh_size_mm is None and backend == "tetgen"
     if mesh_size_mm is None:
         mesh_size_mm = default_mesh_size(surface)
     mesh_size_mm = float(mesh_size_mm)
     if not np.isfinite(mesh_size_mm) or mesh_size_mm <= 0:
         raise InputError(f"--mesh-size must be a positive length in mm, not {mesh_size_mm}.",
                          defect="option")
-    analysis = surface
-    if simplify:
-        report(progress, "simplify", 0.0)
-        analysis = surface_mod.simplify_for_analysis(surface, mesh_size_mm, progress=progress)
-    timings["simplify"] = time.perf_counter() - t0
+    # flat models keep several layers: the size never grows past a quarter of the thinnest
+    # extent
+    cap = max(0.25 * float(np.ptp(surface.vertices, axis=0).min()), mesh_size_mm)
+    first, keep_surface = mesh_size_mm, preserve_surface
+    simplified = None  # (size, analysis surface): valid for this size and every larger one
+    sizes, counts, best = [], [], None
+    for _ in range(MAX_SIZING_ROUNDS if auto else 1):
+        t1 = time.perf_counter()
+        if not simplify:
+            analysis = surface
+        elif simplified is not None and simplified[0] <= mesh_size_mm:
+            # a surface simplified for a finer mesh meets the bounds of a coarser one too
+            analysis = simplified[1]
+        else:
+            report(progress, "simplify", 0.0)
+            analysis = surface_mod.simplify_for_analysis(
+                surface, mesh_size_mm, progress=progress,
+                accept=_tetgen_accepts if backend == "tetgen" else None)
+            simplified = (mesh_size_mm, analysis)
+        t2 = time.perf_counter()
+        timings["simplify"] += t2 - t1
+        report(progress, "tetrahedralize", 0.0)
+        sw = ""
+        if backend == "tetgen":
+            nodes, tets4, sw = _tetgen_cascade(analysis, mesh_size_mm, radius_edge,
+                                               min_dihedral_deg, keep_surface)
+        else:
+            nodes, tets4 = surface_mod.ftetwild_tets(analysis.vertices, analysis.faces,
+                                                     edge_length_mm=mesh_size_mm,
+                                                     progress=progress, stage="tetrahedralize")
+        timings[backend] += time.perf_counter() - t2
+        if not auto:
+            break
+        dofs = quadratic_dofs(tets4)
+        timings["sizing_rounds"] = timings.get("sizing_rounds", 0) + 1
+        miss = abs(np.log(dofs / DEFAULT_TARGET_DOFS))
+        if best is None or miss < best[0]:
+            best = (miss, mesh_size_mm, analysis, nodes, tets4, sw)
+        if DOFS_BUDGET[0] <= dofs <= DOFS_BUDGET[1]:
+            break
+        sizes.append(mesh_size_mm)
+        counts.append(dofs)
+        over = dofs > DOFS_BUDGET[1]
+        if over and len(sizes) == 1:
+            h = min(2.0 * mesh_size_mm, cap)  # probe how the count follows the size
+        else:
+            h = min(next_mesh_size(sizes, counts), cap)
+        slope = (np.log(counts[-2] / counts[-1]) / np.log(sizes[-1] / sizes[-2])
+                 if len(sizes) >= 2 and sizes[-1] != sizes[-2] else 3.0)
+        stuck = over and (slope < 1.0 or np.isclose(h, mesh_size_mm))
+        if stuck and not keep_surface:
+            # over the budget and the count hardly follows the size (or the size is at the
+            # cap): the surface's own detail or thin walls drive it, not the volume bound
+            # (dragon: 1.09M dofs at 4, 6 and 9 mm; plane: 580k at 2.3 mm, 600k at 4.6 mm).
+            # Y, no Steiner points on the boundary, removes that refinement; sized anew.
+            keep_surface, sizes, counts, h = True, [], [], first
+        elif np.isclose(h, mesh_size_mm):
+            break
+        mesh_size_mm = h
+    if auto:
+        _, mesh_size_mm, analysis, nodes, tets4, sw = best
     t1 = time.perf_counter()
-    report(progress, "tetrahedralize", 0.0)
-    sw = ""
-    if backend == "tetgen":
-        sw = tetgen_switches(mesh_size_mm, radius_edge, min_dihedral_deg, preserve_surface)
-        nodes, tets4, sw = _tetgen_cascade(analysis, mesh_size_mm, radius_edge,
-                                           min_dihedral_deg, preserve_surface)
-    else:
-        nodes, tets4 = surface_mod.ftetwild_tets(analysis.vertices, analysis.faces,
-                                                 edge_length_mm=mesh_size_mm,
-                                                 progress=progress, stage="tetrahedralize")
     # drop nodes no tet uses (TetGen keeps unused input points in rare cases)
     used, inv = np.unique(tets4, return_inverse=True)
     nodes, tets4 = nodes[used], inv.reshape(tets4.shape)
-    timings[backend] = time.perf_counter() - t1
+    timings[backend] += time.perf_counter() - t1
     report(progress, "tetrahedralize", 0.8)
     t2 = time.perf_counter()
     nodes10, tets10 = quadratic_from_linear(nodes, tets4)

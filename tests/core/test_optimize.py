@@ -8,15 +8,17 @@ from stressrelief.core import analysis, examples, optimize, surface
 
 # coarse but enough: one rest orientation, two pinch grips (the head grip is the weak one)
 OPTIONS = dict(orientations=1, grips=2, mesh_size_mm=10.0)
+#: facets of the weak figure here (see examples.weak_figure): 49k tets instead of 129k
+FIGURE_EDGE_MM = 4.5
 
 
-def _hausdorff(v0, f, v1):
+def _hausdorff(v0, f, v1, f1):
     import trimesh
 
     a = trimesh.Trimesh(v0, f, process=False)
-    b = trimesh.Trimesh(v1, f, process=False)
+    b = trimesh.Trimesh(v1, f1, process=False)
     # vertices against the other surface, both ways, plus face centres (the long neck faces)
-    c0, c1 = v0[f].mean(axis=1), v1[f].mean(axis=1)
+    c0, c1 = v0[f].mean(axis=1), v1[f1].mean(axis=1)
     d1 = np.abs(trimesh.proximity.signed_distance(b, np.vstack([v0, c0]))).max()
     d2 = np.abs(trimesh.proximity.signed_distance(a, np.vstack([v1, c1]))).max()
     return max(d1, d2)
@@ -35,14 +37,10 @@ def test_printable_block_comes_back_unchanged():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=(
-    "open: thickening brings the neck component itself below sigma_c (7.2 MPa < 9.9 MPa "
-    "measured) but the new max, 36.7 MPa, sits at the neck's junction, so the loop stops; see "
-    "the closing note of issue 5"))
 def test_weak_figure_is_corrected_by_thickening_its_neck():
     import manifold3d
 
-    fig = examples.weak_figure()
+    fig = examples.weak_figure(max_edge_mm=FIGURE_EDGE_MM)
     opts = analysis.AnalysisOptions(**OPTIONS)
     res = optimize.correct(fig, opts, max_iterations=4)
     assert not res.before.printable
@@ -50,27 +48,40 @@ def test_weak_figure_is_corrected_by_thickening_its_neck():
     sc = res.after.critical_stress_mpa
     assert all(c.failed_criterion is None and c.max_von_mises_mpa <= sc for c in res.after.cases)
     assert res.corrections and all(c["kind"] == "thicken" for c in res.corrections)
-    v0, f, v1 = fig.vertices, fig.faces, res.surface.vertices
-    assert np.array_equal(res.surface.faces, f)
-    # only the neck moved: vertices outside its box (with its two junctions) moved by exactly 0
-    lo, hi = examples.weak_figure_neck_region()
+    v0, f = fig.vertices, fig.faces
+    v1, f1 = res.surface.vertices, res.surface.faces
+    # the surface round the neck may be refined (new points on the old faces, appended): the
+    # input's vertices keep their indices
+    n0 = len(v0)
+    assert len(v1) >= n0
+    new = np.zeros(len(v1), dtype=bool)
+    new[n0:] = True
+    # only the neck moved: vertices outside its box (with its two junctions, where the faces it
+    # meets are pushed aside in their plane up to r + 2.5·growth, about 4 mm) moved by exactly
+    # 0, and every new vertex lies in that box
+    lo, hi = examples.weak_figure_neck_region(margin_mm=4.5)
     in_neck = np.all((v0 >= lo) & (v0 <= hi), axis=1)
-    moved = np.linalg.norm(v1 - v0, axis=1)
+    moved = np.linalg.norm(v1[:n0] - v0, axis=1)
     assert np.all(moved[~in_neck] == 0.0)
+    assert np.all((v1[new] >= lo) & (v1[new] <= hi))
+    # faces away from the neck are the input's own
+    far = ~in_neck[f].any(axis=1)
+    keep = {tuple(sorted(x)) for x in f[far]}
+    assert keep <= {tuple(sorted(x)) for x in f1}
     # the neck is thicker: its vertices are farther from its axis (y = 0, z = zc)
     zc = 0.5 * (lo[2] + hi[2])
     r0 = np.hypot(v0[in_neck, 1], v0[in_neck, 2] - zc)
-    r1 = np.hypot(v1[in_neck, 1], v1[in_neck, 2] - zc)
+    r1 = np.hypot(v1[:n0][in_neck, 1], v1[:n0][in_neck, 2] - zc)
     assert r1.mean() > 1.1 * r0.mean()
     # still a closed manifold without self-intersections
     m = manifold3d.Manifold(manifold3d.Mesh(vert_properties=v1.astype(np.float32),
-                                            tri_verts=f.astype(np.uint32)))
+                                            tri_verts=f1.astype(np.uint32)))
     assert m.status() == manifold3d.Error.NoError
-    assert len(surface.self_intersections(v1, f)) == 0
-    surface.validate(v1, f)
+    assert len(surface.self_intersections(v1, f1)) == 0
+    surface.validate(v1, f1)
     # Hausdorff distance to the input below the thickening amount (sum over the corrections)
     amount = sum(c["thickening_amount_mm"] for c in res.corrections)
-    assert _hausdorff(v0, f, v1) <= amount + 1e-6
+    assert _hausdorff(v0, f, v1, f1) <= amount + 1e-6
     # Table 1 row, consistent with the analyses
     row = res.table_row()
     assert row["corrections"].endswith("t")

@@ -221,3 +221,144 @@ def test_split_long_edges_is_conforming_and_keeps_the_shape():
     # already short enough: unchanged
     v3, f3 = surface.split_long_edges(v, f, 100.0)
     assert np.array_equal(v3, v) and np.array_equal(f3, f)
+
+
+# ----------------------------------------------------------------------------- simplification
+def _dragon():
+    path = os.path.join(MODELS, "dragon.stl")
+    if not os.path.exists(path):
+        pytest.skip("shared models not available")
+    v, f = surface.load_file(path)
+    return surface.validate(v * (100.0 / np.ptp(v, axis=0).max()), f)
+
+
+@pytest.fixture(scope="module")
+def dragon():
+    return _dragon()
+
+
+def test_decimate_removes_the_pinches_quadric_decimation_makes(dragon):
+    import fast_simplification
+
+    # precondition: plain quadric decimation of the dragon leaves non-manifold edges
+    pts, tris = fast_simplification.simplify(dragon.vertices, dragon.faces.astype(np.int32), 0.5)
+    with pytest.raises(InputError) as err:
+        surface.validate(np.asarray(pts, float), np.asarray(tris, np.int64))
+    assert err.value.defect == "nonmanifold"
+    out = surface.decimate(dragon, 0.5)
+    assert out is not None and surface._defect_vertices(out.vertices, out.faces).size == 0
+    # only the collapses around the few pinches are dropped: still about half the faces
+    assert 0.49 * len(dragon.faces) < len(out.faces) < 0.52 * len(dragon.faces)
+    assert out.volume_mm3 == pytest.approx(dragon.volume_mm3, rel=5e-3)
+
+
+def test_defect_vertices_finds_each_defect():
+    v, f = box()
+    assert surface._defect_vertices(v, f).size == 0
+    bad = surface._defect_vertices(v, f[1:])  # a hole: the three corners of the missing face
+    assert sorted(bad) == sorted(f[0])
+    v2, f2 = concat(box(), box(shift=(20.0, 0, 0)))  # two bodies: the second one's 8 corners
+    assert len(surface._defect_vertices(v2, f2)) == 8
+
+
+def test_dragon_simplification_keeps_the_strongest_that_passes(dragon):
+    h = 3.885  # the dragon's default size at 100 mm, where every reduction used to be invalid
+    simp, st = surface.simplify_for_analysis(dragon, h, return_stats=True)
+    assert simp is not dragon and st["faces_out"] < 0.3 * st["faces_in"]  # measured 0.185
+    assert st["hausdorff_mm"] <= 0.1 * h and st["thickness_change_p50"] <= 0.10
+    assert abs(st["thin_mm_p1_simplified"] / st["thin_mm_p1_original"] - 1) <= 0.10
+    # the budget reduction itself is rightly rejected (the dragon's detail is finer than h)
+    first = st["rejected"][0]
+    assert first["reduction"] > 0.95 and first["hausdorff_mm"] > 0.1 * h
+    assert all(r["reduction"] > st["reduction"] for r in st["rejected"])
+
+
+# ----------------------------------------------------------------------------- fTetWild child
+def _sphere(subdiv=2, radius=20.0):
+    ico = trimesh.creation.icosphere(subdiv, radius=radius)
+    return surface.validate(ico.vertices, ico.faces)
+
+
+def test_python_executable_under_freecad(monkeypatch):
+    import sys
+
+    exe = surface.python_executable()
+    assert os.path.basename(exe).startswith("python") and os.access(exe, os.X_OK)
+    # inside freecadcmd both point at FreeCAD itself (measured on 0.20.2)
+    monkeypatch.setattr(sys, "executable", "/usr/bin/freecadcmd")
+    monkeypatch.setattr(sys, "_base_executable", "/usr/bin/freecadcmd", raising=False)
+    exe = surface.python_executable()
+    assert os.path.basename(exe).startswith("python")
+    assert surface._python_version(exe) == tuple(sys.version_info[:2])
+
+
+def _tet_volume(n, t):
+    p = n[t]
+    return np.einsum("ij,ij->i", np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]),
+                     p[:, 3] - p[:, 0]).sum() / 6.0
+
+
+def test_ftetwild_child_gives_the_in_process_result():
+    # fTetWild is not bit-reproducible even in one process (measured: 1724-1837 tets in four
+    # in-process runs of this sphere), so the child is compared by what the runs share: the
+    # same call (_ftetwild_call), the envelope volume and the size of the mesh
+    surf = _sphere(2)
+    n1, t1 = surface.ftetwild_tets(surf.vertices, surf.faces, edge_length_mm=6.0,
+                                   in_process=True)
+    calls = []
+    n2, t2 = surface.ftetwild_tets(surf.vertices, surf.faces, edge_length_mm=6.0,
+                                   progress=lambda s, x: calls.append(x))
+    for n, t in ((n1, t1), (n2, t2)):
+        p = n[t]
+        assert np.all(surface._orient3(p[:, 0], p[:, 1], p[:, 2], p[:, 3]) > 0)
+        assert _tet_volume(n, t) == pytest.approx(surf.volume_mm3, rel=1e-2)
+    assert _tet_volume(n2, t2) == pytest.approx(_tet_volume(n1, t1), rel=5e-3)
+    assert 0.85 < len(t2) / len(t1) < 1.15
+    assert calls[0] == 0.0 and calls[-1] == 1.0
+
+
+def test_ftetwild_child_errors_are_one_line():
+    with pytest.raises(InputError) as err:  # no triangles: fTetWild's own error, from the child
+        surface.ftetwild_tets(np.zeros((3, 3)), np.array([[0, 1, 2]]), edge_length_mm=1.0)
+    assert err.value.defect == "repair_failed" and "\n" not in str(err.value)
+
+
+def _children():
+    """Pids of this process's children that run the fTetWild child program."""
+    me, out = str(os.getpid()), []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            with open(f"/proc/{pid}/stat") as fh:
+                ppid = fh.read().rsplit(")", 1)[1].split()[1]
+            with open(f"/proc/{pid}/cmdline", "rb") as fh:
+                cmd = fh.read()
+        except OSError:
+            continue
+        if ppid == me and b"_ftetwild_child" in cmd:
+            out.append(int(pid))
+    return out
+
+
+def test_ftetwild_progress_advances_and_cancel_kills_the_child():
+    import time
+
+    from stressrelief.core.errors import Cancelled
+
+    surf = _sphere(4, radius=30.0)  # ~25 s of fTetWild at 0.8 mm: far longer than the test
+    seen = []
+
+    def progress(stage, frac):
+        seen.append((time.perf_counter(), frac, tuple(_children())))
+        if len(seen) >= 8:
+            raise Cancelled("cancelled by the test")
+
+    t0 = time.perf_counter()
+    with pytest.raises(Cancelled):
+        surface.ftetwild_tets(surf.vertices, surf.faces, edge_length_mm=0.8, progress=progress)
+    # progress came while fTetWild ran (it holds its GIL: in a thread nothing came until the
+    # end), every 0.25 s, with growing fractions, and the child was alive meanwhile
+    assert time.perf_counter() - t0 < 6.0
+    fr = [f for _, f, _ in seen]
+    assert fr == sorted(fr) and 0.0 < fr[-1] < 0.95
+    assert all(kids for _, _, kids in seen[2:])
+    assert _children() == []  # killed and reaped

@@ -131,8 +131,124 @@ def test_default_mesh_size_budget():
     surf = surface.validate(ico.vertices, ico.faces)
     h = tetmesh.default_mesh_size(surf)
     tm = tetmesh.tetrahedralize(surf)
-    assert tm.mesh_size_mm == pytest.approx(h)
-    assert 50_000 < tm.summary()["dofs"] < 400_000
+    lo, hi = tetmesh.DOFS_BUDGET
+    assert (lo, hi) == (100_000, 300_000)
+    assert lo <= tm.summary()["dofs"] <= hi
+    # a smooth sphere has fewer tets per volume bound than the median model: one correction
+    assert tm.timings_s["sizing_rounds"] == 2 and tm.mesh_size_mm < h
+
+
+@pytest.mark.parametrize("tets_per_maxvol", [60.0, 0.8])
+def test_sizing_rounds_correct_a_wrong_first_guess(monkeypatch, tets_per_maxvol):
+    # a first guess 20x too few dofs (60) or 3.5x too many (0.8) is measured and corrected
+    ico = trimesh.creation.icosphere(3, radius=30.0)
+    surf = surface.validate(ico.vertices, ico.faces)
+    monkeypatch.setattr(tetmesh, "TETS_PER_MAXVOL", tets_per_maxvol)
+    h0 = tetmesh.default_mesh_size(surf)
+    tm = tetmesh.tetrahedralize(surf)
+    lo, hi = tetmesh.DOFS_BUDGET
+    assert lo <= tm.summary()["dofs"] <= hi
+    assert 2 <= tm.timings_s["sizing_rounds"] <= 3
+    assert (tm.mesh_size_mm < h0) == (tets_per_maxvol > 5.3)
+    # a given size is used as it is, in one round
+    fixed = tetmesh.tetrahedralize(surf, mesh_size_mm=h0)
+    assert fixed.mesh_size_mm == h0 and "sizing_rounds" not in fixed.timings_s
+
+
+def test_next_mesh_size_follows_the_measured_exponent():
+    target = tetmesh.DEFAULT_TARGET_DOFS
+    # first step assumes dofs ∝ h^-3: exact for a volume-driven count
+    h1 = tetmesh.next_mesh_size([2.0], [8 * target])
+    assert h1 == pytest.approx(4.0)
+    # afterwards the exponent is measured: dofs = C h^-2 is hit in one secant step
+    c = target * 3.0**2
+    sizes = [1.0, 2.0]
+    h = tetmesh.next_mesh_size(sizes, [c / s**2 for s in sizes])
+    assert h == pytest.approx(3.0)
+    # a count that does not fall with h (noise) is clamped to p = 1.5, not a wild jump
+    assert tetmesh.next_mesh_size([1.0, 2.0], [4 * target, 4 * target]) == pytest.approx(
+        2.0 * 4 ** (1 / 1.5))
+
+
+def test_quadratic_dofs_counts_the_tet10_nodes(sphere_mesh):
+    _, tm = sphere_mesh
+    assert tetmesh.quadratic_dofs(tm.tets[:, :4]) == 3 * len(tm.nodes)
+
+
+def _needle_sphere():
+    """Icosphere with one edge split 1e-4 of its length from an end: two needle triangles."""
+    ico = trimesh.creation.icosphere(2, radius=20.0)
+    v, f = np.asarray(ico.vertices), np.asarray(ico.faces)
+    a, b = f[0, 0], f[0, 1]
+    other = [k for k in range(1, len(f)) if {a, b} <= set(f[k])][0]
+    p = len(v)
+    v = np.vstack([v, v[a] + 1e-4 * (v[b] - v[a])])
+    new = []
+    for k in (0, other):
+        tri = list(f[k])
+        i = tri.index(a)
+        tri = tri[i:] + tri[:i]  # starts at a
+        if tri[1] == b:
+            new += [[a, p, tri[2]], [p, b, tri[2]]]
+        else:
+            new += [[a, tri[1], p], [tri[1], b, p]]
+    f = np.vstack([np.delete(f, [0, other], axis=0), new])
+    return surface.validate(v, f)
+
+
+def test_cascade_picks_the_switches_by_input():
+    box = surface.validate(*_box_arrays((30.0, 20.0, 10.0)))
+    assert tetmesh.coplanar_edge_fraction(box) == pytest.approx(1 / 3)  # the face diagonals
+    sphere = surface.validate(*_ico_arrays())
+    assert tetmesh.coplanar_edge_fraction(sphere) < 0.05
+    needles = _needle_sphere()
+    assert tetmesh.smallest_triangle_angle(needles) < 0.01
+    assert tetmesh.smallest_triangle_angle(sphere) > 30.0
+    sw = {name: tetmesh.tetrahedralize(s, mesh_size_mm=5.0, simplify=False).switches
+          for name, s in (("box", box), ("sphere", sphere), ("needles", needles))}
+    assert "M" not in sw["box"] and "Y" not in sw["box"]  # CAD-like: facets merged
+    assert "M" in sw["sphere"] and "Y" not in sw["sphere"]  # curved: every triangle kept
+    assert "Y" in sw["needles"]  # needles: no boundary Steiner points, tried first
+    tm = tetmesh.tetrahedralize(needles, mesh_size_mm=5.0, simplify=False)
+    assert tm.volume_mm3() == pytest.approx(needles.volume_mm3, rel=1e-9)
+
+
+def _box_arrays(size):
+    b = trimesh.creation.box(size)
+    return b.vertices, b.faces
+
+
+def _ico_arrays():
+    ico = trimesh.creation.icosphere(2, radius=20.0)
+    return ico.vertices, ico.faces
+
+
+def _model(name):
+    path = os.path.join(MODELS, f"{name}.stl")
+    if not os.path.exists(path):
+        pytest.skip("shared models not available")
+    v, f = surface.load_file(path)
+    return surface.validate(v * (100.0 / np.ptp(v, axis=0).max()), f)
+
+
+def test_bunny_default_mesh_in_budget_and_y_first():
+    # the bunny's analysis surface has needle triangles; TetGen spent 32 s in two failing
+    # tries before Y, now Y is the first try
+    tm = tetmesh.tetrahedralize(_model("bunny"))
+    lo, hi = tetmesh.DOFS_BUDGET
+    assert lo <= tm.summary()["dofs"] <= hi
+    assert "Y" in tm.switches and tm.timings_s["tetgen"] < 5.0
+    assert tm.volume_mm3() == pytest.approx(tm.surface.volume_mm3, rel=1e-6)
+
+
+def test_plane_thin_wings_land_in_budget():
+    # the plane's thin wings make TetGen's count ignore the size (580k dofs at 2.3 mm, 600k
+    # at 4.6 mm with M): the sizing switches to Y and sizes again
+    tm = tetmesh.tetrahedralize(_model("plane"))
+    lo, hi = tetmesh.DOFS_BUDGET
+    assert lo <= tm.summary()["dofs"] <= hi
+    assert "Y" in tm.switches and tm.timings_s["sizing_rounds"] >= 3
+    assert tm.volume_mm3() == pytest.approx(tm.surface.volume_mm3, rel=1e-6)
 
 
 def test_sample_nodal_reproduces_quadratic_field(sphere_mesh):

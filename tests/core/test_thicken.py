@@ -215,3 +215,126 @@ def test_registry():
 
     with pytest.raises(InputError):
         corrections.get("nonsense")
+
+
+# ---------------------------------------------------------------- tube map (junctions)
+
+def _neck_component(v, t_t=6.6):
+    ax = analytic_axis(v)
+    return ax, thicken.thin_component(ax, 40, t_t)
+
+
+def test_component_spine_follows_the_neck_axis():
+    v, _, _ = dumbbell(bump=False)
+    ax, comp = _neck_component(v)
+    spine = thicken.component_spine(ax, comp, 6.6)
+    p, r = spine["points"], spine["radius"]
+    assert np.allclose(p[:, :2], 0.0, atol=1e-12) and np.allclose(r, R_NECK)
+    assert sorted([p[0, 2], p[-1, 2]]) == pytest.approx([10.25, 29.75])
+    assert np.diff(p[:, 2]).max() <= 6.6 / 4 + 1e-9
+    # a sheet (medial points spread across a plane, no dominant path) is not a tube
+    g = np.stack(np.meshgrid(np.arange(10.0), np.arange(10.0)), -1).reshape(-1, 2)
+    idx = np.arange(100).reshape(10, 10)
+    grid = np.vstack([np.column_stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()]),
+                      np.column_stack([idx[:-1].ravel(), idx[1:].ravel()])])
+    sheet = AxisStub(np.column_stack([g, np.zeros(len(g))]), np.full(len(g), 0.5), grid,
+                     np.zeros(0, int), np.zeros(len(g), bool))
+    assert thicken.component_spine(sheet, np.ones(len(g), bool), 1.0) is None
+
+
+def test_tube_thickening_grows_the_neck_into_its_junctions_and_stays_valid():
+    import functools
+
+    import manifold3d
+
+    from stressrelief.core import surface
+
+    t_t = 6.6
+    amount = t_t / 2 - R_NECK                       # 1.3 mm
+    v, f, on_neck = dumbbell(bump=True)
+    ax, comp = _neck_component(v, t_t)
+    spine = thicken.component_spine(ax, comp, t_t)
+    fld = functools.partial(thicken.tube_field, spine=spine, t_t=t_t, with_direction=True)
+    v2, f2, target = thicken.refine_for_field(v, f, fld, min_edge_mm=0.25 * amount)
+    assert np.array_equal(v2[:len(v)], v)           # original vertices keep their indices
+    target = thicken.keep_flat_faces_flat(v2, f2, target)
+    disp, info = thicken.displace_safely(v2, f2, target)
+    assert info["vertices_stopped"] == 0 and info["fraction_applied_min"] == 1.0
+    v3 = v2 + disp
+    rho0, rho1 = np.hypot(v2[:, 0], v2[:, 1]), np.hypot(v3[:, 0], v3[:, 1])
+    z = v2[:, 2]
+    # the neck reaches t_t/2 along its whole length, the two rings at the block faces included
+    ring = (np.abs(rho0 - R_NECK) < 1e-9) & (np.abs(np.abs(z - 20.0) - 10.0) < 1e-9)
+    away = (np.abs(rho0 - R_NECK) < 1e-9) & (np.abs(z - 20.0) < 10.0) \
+        & (np.abs(z - BUMP["z"]) > 3)
+    assert ring.sum() == 96
+    assert np.allclose(rho1[ring], t_t / 2, rtol=0.02), (rho1[ring].min(), rho1[ring].max())
+    assert np.allclose(rho1[away], t_t / 2, rtol=0.02)
+    # the block faces the neck meets are pushed aside in their own plane: still exactly flat
+    face = (np.abs(np.abs(z - 20.0) - 10.0) < 1e-9) & (rho0 > R_NECK + 1e-9)
+    assert np.abs(v3[face, 2] - z[face]).max() < 1e-9
+    assert rho1[face].min() > t_t / 2                # nothing overrun by the grown ring
+    # the push fades out: block-face vertices beyond r + 2.5·amount did not move at all
+    d = np.linalg.norm(disp, axis=1)
+    assert np.all(d[face & (rho0 > R_NECK + 2.5 * amount + 1e-9)] == 0.0)
+    assert np.all(d[np.abs(z - 20.0) > 10.0 + 1e-9] == 0.0)   # the blocks themselves
+    assert d.max() <= amount + 1e-9                  # nothing moves farther than the growth
+    # the bump rides along (same height within 25 %)
+    tip = np.argmax(np.where(on_neck, rho0[:len(v)], 0))
+    bump1 = rho1[tip] - t_t / 2
+    assert bump1 == pytest.approx(BUMP["height"], rel=0.25)
+    # closed, manifold, no self-intersection; added volume = the grown cylinder (within 5 %)
+    m = manifold3d.Manifold(manifold3d.Mesh(vert_properties=v3.astype(np.float32),
+                                            tri_verts=f2.astype(np.uint32)))
+    assert m.status() == manifold3d.Error.NoError
+    assert len(surface.self_intersections(v3, f2)) == 0
+    added = base.mesh_volume_mm3(v3, f2) - base.mesh_volume_mm3(v, f)
+    assert added == pytest.approx(np.pi * ((t_t / 2) ** 2 - R_NECK ** 2) * 20.0, rel=0.05)
+
+
+def test_flip_coplanar_edges_makes_a_flat_fan_delaunay_and_keeps_the_shape():
+    # a unit square with 17 points on each of its two far sides, fanned from the corner (0, 0)
+    s = np.linspace(0.0, 1.0, 17)
+    ring = np.vstack([[[0.0, 0.0]], np.column_stack([1 + 0 * s, s]),
+                      np.column_stack([s[::-1], 1 + 0 * s])[1:]])
+    v = np.column_stack([ring, np.zeros(len(ring))])
+    f = np.array([[0, i, i + 1] for i in range(1, len(v) - 1)])
+    assert np.all(validity.face_normals(v, f)[:, 2] > 0)
+    f2 = thicken.flip_coplanar_edges(v, f)
+    n1 = validity.face_normals(v, f2)
+    assert np.all(n1[:, 2] > 0)                       # orientation kept, nothing flipped over
+    assert np.linalg.norm(n1, axis=1).sum() == pytest.approx(2.0)  # same area (2·1 mm²)
+    # Delaunay: for every interior edge the two opposite angles sum to at most π
+    def opposite_angle_sums(faces):
+        sums = {}
+        for tri in faces:
+            for k in range(3):
+                a, b, c = tri[k], tri[(k + 1) % 3], tri[(k + 2) % 3]
+                u, w = v[a] - v[c], v[b] - v[c]
+                ang = np.arctan2(np.linalg.norm(np.cross(u, w)), u @ w)
+                sums.setdefault(tuple(sorted((a, b))), []).append(ang)
+        return [sum(x) for x in sums.values() if len(x) == 2]
+    assert max(opposite_angle_sums(f)) > np.pi + 0.5     # the fan is far from Delaunay
+    assert max(opposite_angle_sums(f2)) <= np.pi + 1e-9
+    # faces that are not coplanar are never flipped (that would change the shape)
+    tent = np.array([[0, 0, 0], [1, 0, 0], [0.5, 1, 0.5], [0.5, -1, 0.5]], dtype=float)
+    ft = np.array([[0, 1, 2], [1, 0, 3]])
+    assert np.array_equal(thicken.flip_coplanar_edges(tent, ft), ft)
+
+
+def test_intersection_with_a_long_face_is_found():
+    # 200 small triangles in a row, and one 100 mm strip above them; pushing a small one up
+    # through the strip must be caught even though the strip's size dwarfs the pair search
+    k = np.arange(200)
+    small = np.stack([np.column_stack([0.5 * k, 0 * k, 0 * k]),
+                      np.column_stack([0.5 * k + 0.4, 0 * k, 0 * k]),
+                      np.column_stack([0.5 * k + 0.2, 0.4 + 0 * k, 0 * k])], axis=1)
+    strip = np.array([[[-1.0, -1.0, 1.0], [101.0, -1.0, 1.0], [50.0, 3.0, 1.0]]])
+    tri = np.vstack([small, strip])
+    v = tri.reshape(-1, 3)
+    f = np.arange(len(v)).reshape(-1, 3)
+    assert not validity.intersecting_faces(v, f, np.arange(200)).any()
+    v2 = v.copy()
+    v2[3 * 150 + 2, 2] = 2.0          # apex of small face 150 pokes through the strip
+    hit = validity.intersecting_faces(v2, f, [150])
+    assert hit[150] and hit[200] and hit.sum() == 2

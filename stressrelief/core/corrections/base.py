@@ -126,6 +126,9 @@ class Candidate:
     ``displacement``: (V,3) mm, how each vertex moves (zero outside the region) — corrections that
     add geometry instead override :meth:`apply`. ``parts`` lists the single components of a
     combination (paper eq. 12: several non-overlapping thickenings evaluated together).
+    ``base_vertices``/``faces``: set when the kind refined the surface before displacing it (new
+    points on the old faces, original vertices first with their indices): ``displacement`` and
+    ``region_vertices`` then refer to that refined mesh.
     Evaluation fills ``stress_after_mpa``, ``effectiveness`` (δe), ``visual_impact`` (δv),
     ``cost`` (γ).
     """
@@ -143,6 +146,8 @@ class Candidate:
     effectiveness: float = None
     visual_impact: float = None
     cost: float = None
+    base_vertices: np.ndarray = None
+    faces: np.ndarray = None
 
     def region_faces(self, faces):
         """(F,) bool: faces with at least one vertex in the region."""
@@ -155,9 +160,23 @@ class Candidate:
         """The corrected Surface (new object; ``surface`` is not modified)."""
         if self.displacement is None:
             raise NotImplementedError(f"{self.kind} candidate must override apply()")
-        if len(surface.vertices) != len(self.displacement):
+        v = np.asarray(surface.vertices)
+        if self.faces is not None:
+            base = np.asarray(self.base_vertices)
+            if len(base) < len(v) or not np.array_equal(base[:len(v)], v):
+                raise ValueError("candidate was proposed for a different surface")
+            out = surface_like(surface, base + self.displacement)
+            out.faces = np.ascontiguousarray(self.faces, dtype=np.int64)
+            return out
+        if len(v) != len(self.displacement):
             raise ValueError("candidate was proposed for a different surface")
-        return surface_like(surface, np.asarray(surface.vertices) + self.displacement)
+        return surface_like(surface, v + self.displacement)
+
+    def base_of(self, surface):
+        """(vertices, faces) the displacement applies to (the refined mesh, if any)."""
+        if self.faces is not None:
+            return np.asarray(self.base_vertices), np.asarray(self.faces)
+        return np.asarray(surface.vertices), np.asarray(surface.faces)
 
     def summary(self):
         """JSON-ready description (no arrays)."""

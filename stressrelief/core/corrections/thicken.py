@@ -12,8 +12,19 @@ plus (as the paper's displacement rule has it) every vertex closer than t_t/2 to
 component's medial points — it lies inside the thickened part, e.g. the floor at its foot —
 limited to vertices thinner than t_t (2·distance to their medial point < t_t).
 
-Mesh displacement (§4.2): a region vertex v with thickness t_v = 2·|x_v − m_v| below t_t moves
-away from its medial point m_v by d_v = (t_t − t_v)/2. Deliberate deviations, so that surface
+Mesh displacement (§4.2), tube-like components (necks, legs, tails: :func:`component_spine`
+finds a centre curve that explains every medial point of the component): the paper's smooth
+flow is written down as a map in tube coordinates round that curve, :func:`tube_field` — the
+wall grows by (t_t − 2r)/2, detail rides along, the faces the tube meets (a neck's junction,
+where a thickened neck's stress concentrates) are pushed aside in their own plane, and the map is
+one-to-one by construction. The surface round the component is first refined (midpoint splits
+and Delaunay flips between coplanar faces, which leave the shape exactly as it was:
+:func:`refine_for_field`, :func:`flip_coplanar_edges`) so that straight triangles can follow
+the map, and flat faces stay exactly flat (:func:`keep_flat_faces_flat`).
+
+Other components (sheets), per vertex: a region vertex v with thickness t_v = 2·|x_v − m_v|
+below t_t moves away from its medial point m_v by d_v = (t_t − t_v)/2. Deliberate deviations, so
+that surface
 *detail* survives (the paper's aim for displacing instead of offsetting) and the field is smooth:
 - d_v uses t̄_v, the k-ring mean of t_v over the region (a low-pass of the thickness), instead of
   the raw t_v. With the raw value every vertex lands exactly on the offset surface at distance
@@ -34,18 +45,19 @@ no degenerate or flipped face, no fold, no intersection with any other face of t
 of failing faces fall back to their last valid position and retry with half the step; after
 ``max_halvings`` they stop where they are. Since the input surface is valid and every accepted
 state passes the checks against the whole mesh, the output is a closed, outward-oriented,
-self-intersection-free manifold with the input's connectivity. Vertices outside the region never
-move (their displacement is exactly 0).
+self-intersection-free manifold (with the input's connectivity, or its refinement). Vertices
+outside the region never move (their displacement is exactly 0).
 
 Evaluation: effectiveness δe (eq. 12) and visual impact δv (eq. 13), see :func:`effectiveness`
 and :func:`visual_impact`.
 """
 
+import functools
 import itertools
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
+from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from stressrelief.core.corrections import validity
@@ -313,6 +325,320 @@ def thickening_target(vertices, faces, axis, region, t_t, smooth_rings=None,
     return disp
 
 
+# ---------------------------------------------------------------- tube displacement
+
+def _smoothstep(x):
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def component_spine(axis, component, t_t):
+    """Smoothed centre curve of a tube-like component, or None (paper §4.2 thin components).
+
+    The longest path of the component's medial graph (a tree diameter, by edge length), its
+    points and radii averaged along the arc over a window of t_t (the medial points of a
+    tessellated tube scatter by a few % of the radius), resampled every ≤ t_t/4 mm. None when
+    the path does not explain the component: a medial point farther from it than its own
+    radius (a sheet, e.g. a thin plate, or a branched piece).
+    Returns dict(points (S,3) mm, radius (S,) mm).
+    """
+    idx = np.flatnonzero(component)
+    if len(idx) < 2:
+        return None
+    pts = np.asarray(axis.points, dtype=np.float64)[idx]
+    rad = np.asarray(axis.radius, dtype=np.float64)[idx]
+    pos = np.full(len(axis.points), -1)
+    pos[idx] = np.arange(len(idx))
+    e = np.asarray(axis.edges, dtype=np.int64).reshape(-1, 2)
+    e = pos[e[component[e].all(axis=1)]]
+    if len(e) == 0:
+        return None
+    w = np.linalg.norm(pts[e[:, 0]] - pts[e[:, 1]], axis=1) + 1e-9
+    g = sp.coo_matrix((w, (e[:, 0], e[:, 1])), shape=(len(idx),) * 2).tocsr()
+    _, labels = connected_components(g, directed=False)
+    big = labels == np.bincount(labels).argmax()
+    start = np.flatnonzero(big)[0]
+    d0 = dijkstra(g, directed=False, indices=start)
+    a = int(np.argmax(np.where(np.isfinite(d0), d0, -1)))
+    d1, pred = dijkstra(g, directed=False, indices=a, return_predecessors=True)
+    b = int(np.argmax(np.where(np.isfinite(d1), d1, -1)))
+    path = [b]
+    while path[-1] != a:  # walk the predecessor chain (a path, not elements)
+        path.append(int(pred[path[-1]]))
+    path = np.asarray(path[::-1])
+    if len(path) < 2:
+        return None
+    p, r = pts[path], rad[path]
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    # average along the arc over a window of t_t (vectorised: all pairs, the path is short)
+    k = np.exp(-0.5 * ((s[:, None] - s[None, :]) / (0.5 * t_t)) ** 2)
+    k /= k.sum(axis=1, keepdims=True)
+    p, r = k @ p, k @ r
+    # keep the ends where they are along the arc: the window pulls them inwards
+    p[0], p[-1] = pts[path[0]], pts[path[-1]]
+    n = max(2, int(np.ceil(s[-1] / (0.25 * t_t))) + 1)
+    si = np.linspace(0.0, s[-1], n)
+    p = np.column_stack([np.interp(si, s, p[:, j]) for j in range(3)])
+    r = np.interp(si, s, r)
+    # does the path explain the component? every medial point within its radius of it
+    dist, _ = _closest_on_polyline(pts, p)
+    if np.any(dist > np.maximum(rad, 0.25 * t_t)):
+        return None
+    return {"points": p, "radius": r}
+
+
+def _closest_on_polyline(x, poly, chunk=4096):
+    """(distance (N,), (segment (N,), τ (N,))) of the closest point of polyline ``poly`` (S,3)."""
+    a, b = poly[:-1], poly[1:]
+    ab = b - a
+    ll = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300)
+    dist = np.empty(len(x))
+    seg = np.empty(len(x), dtype=np.int64)
+    tau = np.empty(len(x))
+    for i0 in range(0, len(x), chunk):  # chunks of points x all segments, vectorised
+        xi = x[i0:i0 + chunk]
+        t = np.clip(np.einsum("nsj,sj->ns", xi[:, None, :] - a[None], ab) / ll, 0.0, 1.0)
+        q = a[None] + t[:, :, None] * ab[None]
+        d2 = np.einsum("nsj,nsj->ns", xi[:, None, :] - q, xi[:, None, :] - q)
+        k = np.argmin(d2, axis=1)
+        rows = np.arange(len(xi))
+        dist[i0:i0 + chunk] = np.sqrt(d2[rows, k])
+        seg[i0:i0 + chunk] = k
+        tau[i0:i0 + chunk] = t[rows, k]
+    return dist, (seg, tau)
+
+
+def tube_field(points, normals, spine, t_t, max_amount=None, detail=0.5, falloff=2.0,
+               extend=0.5, with_direction=False):
+    """(N,3) displacement (mm) at surface ``points`` with unit ``normals`` that thickens a
+    tube-like component to t_t (paper §4.2).
+
+    The paper moves each vertex of the component by (t_t − t_v)/2 away from its medial point
+    along a Laplace field, so that the motion is a smooth flow and cannot tangle the surface.
+    Here the flow is written down directly, in tube coordinates around the component's
+    ``spine`` (:func:`component_spine`): arc position s, distance ρ from the spine and angle θ.
+    The map keeps s and θ and sends ρ to ρ + A(s)·χ(s)·ψ(ρ − r(s)), where
+
+    - r(s) is the smoothed medial radius and A(s) = t_t/2 − r(s) (≥ 0, ≤ ``max_amount``) the
+      radial growth, so the component reaches t_t; surface detail up to ``detail``·A above r
+      moves with it (ψ = 1), so bumps ride along instead of being flattened;
+    - ψ falls smoothly to 0 over ``falloff``·A beyond that, so the surface the component meets
+      (the body face around the foot of a neck) is pushed aside in its own plane instead of
+      being overrun; the slope of A·ψ stays below 1 (falloff > 1.5), so ρ ↦ ρ' is monotone;
+    - χ(s) = 1 along the spine and for ``extend``·t_t past each end (into the junction, where
+      the stress of a thickened neck concentrates), then falls to 0 over t_t/2.
+    A map that keeps (s, θ) and is monotone in ρ is one-to-one inside the tube, so the
+    thickened surface cannot fold or cross itself there (``displace_safely`` still checks).
+    Vertices outside the tube of radius r + (detail + falloff)·A, beyond the ends, or facing the
+    spine (another part passing close by) get exactly 0. Near ρ = 0 (the cap of a free end) the
+    growth fades linearly, keeping the map continuous.
+    """
+    v = np.asarray(points, dtype=np.float64)
+    out = np.zeros_like(v)
+    direction = np.zeros_like(v)
+
+    def done():
+        return (out, direction) if with_direction else out
+
+    p0, r0 = spine["points"], spine["radius"]
+    amount0 = np.clip(0.5 * t_t - r0, 0.0, np.inf if max_amount is None else max_amount)
+    if not np.any(amount0 > 0):
+        return done()
+    # extend the spine past both ends along the end tangents (χ = 1, then down to 0)
+    step = np.linalg.norm(p0[1] - p0[0]) if len(p0) > 1 else 0.25 * t_t
+    step = max(step, 1e-6)
+    n_ext = int(np.ceil((extend + 0.5) * t_t / step))
+    # the last extension point is exactly where χ reaches 0; past it is the tip (no motion)
+    ext_s = np.linspace(0.0, (extend + 0.5) * t_t, n_ext + 1)[1:]
+    chi_ext = 1.0 - _smoothstep((ext_s - extend * t_t) / (0.5 * t_t))
+    chi_ext[-1] = 0.0
+
+    k = min(len(p0) - 1, max(1, int(np.ceil(0.5 * t_t / step))))  # tangent over ~t_t/2
+    t_head, t_tail = p0[0] - p0[k], p0[-1] - p0[-1 - k]
+    t_head /= max(np.linalg.norm(t_head), 1e-300)
+    t_tail /= max(np.linalg.norm(t_tail), 1e-300)
+    head = p0[0] + ext_s[::-1, None] * t_head
+    tail = p0[-1] + ext_s[:, None] * t_tail
+    poly = np.vstack([head, p0, tail])
+    rad = np.concatenate([np.full(n_ext, r0[0]), r0, np.full(n_ext, r0[-1])])
+    amt = np.concatenate([np.full(n_ext, amount0[0]), amount0, np.full(n_ext, amount0[-1])])
+    chi = np.concatenate([chi_ext[::-1], np.ones(len(p0)), chi_ext])
+    reach = rad + (detail + falloff) * amt
+    # only vertices that can be in the tube (cheap kd-tree cut before the exact projection)
+    near = cKDTree(poly).query(v, distance_upper_bound=float(reach.max() + step))[0]
+    cand = np.flatnonzero(np.isfinite(near))
+    if len(cand) == 0:
+        return done()
+    x = v[cand]
+    _, (seg, tau) = _closest_on_polyline(x, poly)
+    a, b = poly[seg], poly[seg + 1]
+    q = a + tau[:, None] * (b - a)
+
+    def lerp(f):
+        return (1.0 - tau) * f[seg] + tau * f[seg + 1]
+
+    r_s, a_s, chi_s = lerp(rad), lerp(amt), lerp(chi)
+    # beyond the extended tips nothing moves
+    tip = ((seg == 0) & (tau <= 0.0)) | ((seg == len(poly) - 2) & (tau >= 1.0))
+    tan = (b - a) / np.maximum(np.linalg.norm(b - a, axis=1, keepdims=True), 1e-300)
+    radial = (x - q) - np.einsum("ij,ij->i", x - q, tan)[:, None] * tan
+    rho = np.linalg.norm(radial, axis=1)
+    rhat = radial / np.maximum(rho, 1e-300)[:, None]
+    delta = rho - r_s
+    psi = 1.0 - _smoothstep((delta - detail * a_s) / np.maximum(falloff * a_s, 1e-300))
+    core = np.clip(rho / np.maximum(0.5 * r_s, 1e-300), 0.0, 1.0)  # fade at the spine
+    nrm = np.asarray(normals, dtype=np.float64)[cand]
+    facing = np.einsum("ij,ij->i", nrm, rhat)
+    other = 1.0 - _smoothstep((-facing - 0.3) / 0.4)  # 0 for surfaces facing the spine
+    amount = np.where(tip, 0.0, a_s * chi_s * psi * core * other)
+    out[cand] = amount[:, None] * rhat
+    direction[cand] = np.where((amount > 0)[:, None], rhat, 0.0)
+    return done()
+
+
+def _unit_vertex_normals(vertices, faces):
+    n = _vertex_normals(vertices, faces)
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+
+
+def flip_coplanar_edges(vertices, faces, live=None, max_rounds=50, cos_coplanar=1.0 - 1e-10):
+    """Delaunay edge flips between coplanar faces (the shape is unchanged exactly).
+
+    Mesh booleans and edge splitting leave flat faces fanned into slivers, which a smooth
+    displacement flips however small it is. An interior edge ab with opposite corners c, d is
+    flipped to cd when its two faces are coplanar and the angles at c and d sum to more than π
+    (then the quad is convex and cd is the Delaunay diagonal), repeated until none is left.
+    Each round flips an independent set (no face twice), vectorised. ``live``: (V,) bool, only
+    edges with an end in it. Returns new faces (orientation kept).
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.array(faces, dtype=np.int64)
+    n = len(v)
+    for _ in range(max_rounds):  # rounds of independent flips, each vectorised
+        a = f.ravel()
+        b = np.roll(f, -1, axis=1).ravel()
+        c = np.roll(f, -2, axis=1).ravel()
+        fid = np.repeat(np.arange(len(f)), 3)
+        key = np.minimum(a, b) * n + np.maximum(a, b)
+        order = np.argsort(key, kind="stable")
+        ks = key[order]
+        pair = np.flatnonzero(ks[1:] == ks[:-1])
+        h1, h2 = order[pair], order[pair + 1]       # the two half-edges of an interior edge
+        ea, eb, ec, ed = a[h1], b[h1], c[h1], c[h2]
+        f1, f2 = fid[h1], fid[h2]
+        ok = ec != ed
+        if live is not None:
+            ok &= live[ea] | live[eb]
+        nrm = _unit(validity.face_normals(v, f))
+        ok &= np.einsum("ij,ij->i", nrm[f1], nrm[f2]) > cos_coplanar
+
+        def angle(p, q, r):  # at p, between q and r
+            u, w = v[q] - v[p], v[r] - v[p]
+            return np.arctan2(np.linalg.norm(np.cross(u, w), axis=1),
+                              np.einsum("ij,ij->i", u, w))
+
+        score = angle(ec, ea, eb) + angle(ed, ea, eb) - np.pi
+        ok &= score > 1e-9
+        ok &= ~np.isin(np.minimum(ec, ed) * n + np.maximum(ec, ed), key)  # cd not yet an edge
+        idx = np.flatnonzero(ok)
+        if len(idx) == 0:
+            break
+        # independent set: an edge flips when it has the best score on both its faces
+        rank = np.empty(len(idx), dtype=np.int64)
+        rank[np.argsort(-score[idx], kind="stable")] = np.arange(len(idx))
+        best = np.full(len(f), len(idx), dtype=np.int64)
+        np.minimum.at(best, f1[idx], rank)
+        np.minimum.at(best, f2[idx], rank)
+        pick = idx[(best[f1[idx]] == rank) & (best[f2[idx]] == rank)]
+        # also no two flips creating the same new edge in one round
+        new_key = np.minimum(ec[pick], ed[pick]) * n + np.maximum(ec[pick], ed[pick])
+        _, first = np.unique(new_key, return_index=True)
+        pick = pick[np.sort(first)]
+        f[f1[pick]] = np.column_stack([ea[pick], ed[pick], ec[pick]])
+        f[f2[pick]] = np.column_stack([ed[pick], eb[pick], ec[pick]])
+    return f
+
+
+def _unit(x):
+    return x / np.maximum(np.linalg.norm(x, axis=1, keepdims=True), 1e-300)
+
+
+def keep_flat_faces_flat(vertices, faces, displacement, max_tilt=0.2):
+    """Displacement that keeps flat faces flat where it pushes a vertex nearly in their plane.
+
+    The tube map pushes a face that a thin part meets (the body face round a neck's foot, and
+    the ring where the neck's wall meets it) aside in that face's plane; a spine a little off
+    the face normal would tilt the push by a few µm, the face would no longer be flat and TetGen
+    could no longer merge it into one facet. Per moved vertex, of its incident faces whose plane
+    the move nearly lies in (normal part below ``max_tilt`` of the move), the one nearest in
+    plane has the normal part removed. A vertex inside one flat facet of a tessellated tube
+    moves along that facet's normal and is left alone. Returns a new (V,3) array.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    d = np.array(displacement, dtype=np.float64)
+    nf = _unit(validity.face_normals(v, f))
+    norm = np.linalg.norm(d, axis=1)
+    corner_v = f.ravel()
+    corner_n = np.repeat(nf, 3, axis=0)
+    tilt = np.abs(np.einsum("ij,ij->i", d[corner_v], corner_n)) / np.maximum(norm[corner_v],
+                                                                              1e-300)
+    ok = (norm[corner_v] > 0) & (tilt < max_tilt)
+    best = np.full(len(v), np.inf)
+    np.minimum.at(best, corner_v[ok], tilt[ok])
+    pick = ok & (tilt == best[corner_v])
+    vi, first = np.unique(corner_v[pick], return_index=True)
+    n = corner_n[np.flatnonzero(pick)[first]]
+    d[vi] -= np.einsum("ij,ij->i", d[vi], n)[:, None] * n
+    return d
+
+def refine_for_field(vertices, faces, field, rel=0.25, max_turn_deg=15.0, min_edge_mm=0.05,
+                     max_rounds=10):
+    """Split edges (at midpoints, conforming) where the displacement field varies too fast for
+    straight triangles to follow it. ``field(points, normals) -> (displacement, direction)``.
+
+    The map of :func:`tube_field` is one-to-one, but a straight triangle only follows it when its
+    corners move alike: a long body-face sliver fanning from a neck's foot round the neck flips
+    when its apex moves out. An edge is split when the move directions at its ends differ by
+    more than ``max_turn_deg`` (it spans too wide an angle round the spine), or the field at its
+    midpoint departs from the mean of its ends by more than ``rel``·length (it spans the moving
+    zone), and it is longer than ``min_edge_mm``. New points lie on the old faces: the shape is
+    unchanged, original vertices keep their indices. Returns (vertices, faces, displacement).
+    """
+    from stressrelief.core.surface import split_long_edges
+
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    cos_turn = np.cos(np.radians(max_turn_deg))
+    d0 = field(v, _unit_vertex_normals(v, f))[0]
+    f = flip_coplanar_edges(v, f, live=np.any(d0 != 0, axis=1))
+    for _ in range(max_rounds):  # rounds of refinement, each vectorised
+        d, u = field(v, _unit_vertex_normals(v, f))
+        nm = _unit_vertex_normals(v, f)
+
+        def should_split(vv, edges, length, d=d, u=u, nm=nm):
+            a, b = edges[:, 0], edges[:, 1]
+            nmid = nm[a] + nm[b]
+            nmid /= np.maximum(np.linalg.norm(nmid, axis=1, keepdims=True), 1e-300)
+            dm, um = field(0.5 * (vv[a] + vv[b]), nmid)
+            live = np.any(d[a] != 0, axis=1) | np.any(d[b] != 0, axis=1) \
+                | np.any(dm != 0, axis=1)
+            bend = np.linalg.norm(dm - 0.5 * (d[a] + d[b]), axis=1)
+            # the direction at a still end is unknown: compare the other end with the midpoint
+            ua = np.where(np.any(u[a] != 0, axis=1)[:, None], u[a], um)
+            ub = np.where(np.any(u[b] != 0, axis=1)[:, None], u[b], um)
+            turn = np.einsum("ij,ij->i", ua, ub) < cos_turn
+            return live & (length > min_edge_mm) & ((bend > rel * length) | turn)
+
+        v2, f2 = split_long_edges(v, f, np.inf, max_rounds=1, should_split=should_split)
+        if len(v2) == len(v):
+            break
+        v = v2
+        d2 = field(v, _unit_vertex_normals(v, f2))[0]
+        f = flip_coplanar_edges(v, f2, live=np.any(d2 != 0, axis=1))
+    return v, f, field(v, _unit_vertex_normals(v, f))[0]
+
+
 def displace_safely(vertices, faces, target, n_steps=4, max_halvings=5):
     """Apply ``target`` (V,3) mm in increments, keeping the mesh valid after each (see module doc).
 
@@ -441,29 +767,72 @@ class ThickenCorrection(Correction):
         return self.candidates_for(surface, axis, comps)
 
     def candidates_for(self, surface, axis, comps):
-        """One candidate per non-empty subset of ``comps`` (they are pairwise disjoint)."""
-        v0, f = np.asarray(surface.vertices), np.asarray(surface.faces)
-        vol0 = mesh_volume_mm3(v0, f)
-        targets = [thickening_target(v0, f, axis, c["region"], c["t_t"], anchors=c["anchors"],
-                                     max_amount=0.5 * (c["t_t"] - c["t_min"]))
-                   for c in comps]
+        """One candidate per non-empty subset of ``comps`` (they are pairwise disjoint).
+
+        A tube-like component (:func:`component_spine`) gets the tube map of
+        :func:`tube_field`, after the surface round it is refined so that straight triangles
+        follow it (:func:`refine_for_field`); other components (sheets) the per-vertex field of
+        :func:`thickening_target`.
+        """
+        v0, f0 = np.asarray(surface.vertices), np.asarray(surface.faces)
+        vol0 = mesh_volume_mm3(v0, f0)
+        fields = []
+        for c in comps:
+            spine = component_spine(axis, c["medial"], c["t_t"])
+            c["spine"] = spine
+            if spine is not None:
+                fields.append(functools.partial(
+                    tube_field, spine=spine, t_t=c["t_t"],
+                    max_amount=0.5 * (c["t_t"] - c["t_min"]), with_direction=True))
+
+        def all_fields(points, normals):
+            d, u = np.zeros_like(points), np.zeros_like(points)
+            for fld in fields:  # a handful of components
+                di, ui = fld(points, normals)
+                d += di
+                u = np.where(np.any(ui != 0, axis=1)[:, None], ui, u)
+            return d, u
+
+        v, f = v0, f0
+        if fields:
+            # triangles a quarter of the growth across follow the map; smaller ones would only
+            # make the tet mesh finer (TetGen grades from the smallest surface feature)
+            grow = max(0.5 * (c["t_t"] - c["t_min"]) for c in comps if c["spine"] is not None)
+            v, f, _ = refine_for_field(v0, f0, all_fields, min_edge_mm=max(0.05, 0.25 * grow))
+        refined = len(v) > len(v0) or not np.array_equal(f, f0)
+        normals = _unit_vertex_normals(v, f)
+        targets, regions = [], []
+        for c in comps:
+            pad = np.zeros(len(v) - len(v0), dtype=bool)
+            if c["spine"] is not None:
+                tgt = tube_field(v, normals, c["spine"], c["t_t"],
+                                 max_amount=0.5 * (c["t_t"] - c["t_min"]))
+            else:
+                anchors = np.concatenate([c["anchors"], np.full(len(pad), -1)])
+                tgt = thickening_target(v, f, axis, np.concatenate([c["region"], pad]),
+                                        c["t_t"], anchors=anchors,
+                                        max_amount=0.5 * (c["t_t"] - c["t_min"]))
+            targets.append(keep_flat_faces_flat(v, f, tgt))
+            regions.append(np.concatenate([c["region"], pad]) | np.any(tgt != 0, axis=1))
         out = []
         for k in range(1, len(comps) + 1):
             for subset in itertools.combinations(range(len(comps)), k):  # ≤ 2^4 − 1 subsets
                 target = np.sum([targets[i] for i in subset], axis=0)
-                disp, info = displace_safely(v0, f, target, n_steps=self.n_steps)
+                disp, info = displace_safely(v, f, target, n_steps=self.n_steps)
                 if not np.any(disp):
                     continue
                 parts = []
                 for i in subset:
                     c = comps[i]
-                    part_disp = np.where(c["region"][:, None], disp, 0.0)
+                    part_disp = np.where(regions[i][:, None], disp, 0.0)
+                    anchor_pts = axis.points[np.maximum(c["anchors"], 0)]
                     parts.append({
-                        "region": c["region"], "t_t": c["t_t"], "t_m": c["t_m"],
+                        "region": regions[i], "t_t": c["t_t"], "t_m": c["t_m"],
                         "t_d": c["t_d"], "sigma_m": c["sigma_m"], "label": c["label"],
-                        "added_volume_mm3": mesh_volume_mm3(v0 + part_disp, f) - vol0,
+                        "tube": c["spine"] is not None,
+                        "added_volume_mm3": mesh_volume_mm3(v + part_disp, f) - vol0,
                         "component_volume_mm3": component_volume_mm3(
-                            v0, f, axis.points[np.maximum(c["anchors"], 0)], c["region"]),
+                            v0, f0, anchor_pts, c["region"]),
                     })
                 region = np.any([p["region"] for p in parts], axis=0)
                 desc = "; ".join(f"thicken {p['label']}: {p['t_m']:.2f} → {p['t_t']:.2f} mm"
@@ -471,15 +840,17 @@ class ThickenCorrection(Correction):
                 # no vertex moves farther than the thickest-needed increase (t_t − t_min)/2
                 info.update(n_components=len(parts),
                             t_t_mm=float(max(p["t_t"] for p in parts)),
+                            refined_vertices=int(len(v) - len(v0)),
                             thickening_amount_mm=float(max(0.5 * (comps[i]["t_t"]
                                                                   - comps[i]["t_min"])
                                                            for i in subset)))
                 out.append(Candidate(
                     kind=self.kind, description=desc, region_vertices=region,
-                    displacement=disp, added_volume_mm3=mesh_volume_mm3(v0 + disp, f) - vol0,
+                    displacement=disp, added_volume_mm3=mesh_volume_mm3(v + disp, f) - vol0,
                     component_volume_mm3=float(sum(p["component_volume_mm3"] for p in parts)),
                     sigma_before_mpa=float(max(p["sigma_m"] for p in parts)),
-                    info=info, parts=parts))
+                    info=info, parts=parts,
+                    base_vertices=v if refined else None, faces=f if refined else None))
         return out
 
     # -- evaluation
@@ -494,8 +865,7 @@ class ThickenCorrection(Correction):
     def visual_impact(self, candidate, state):
         from stressrelief.core import render
 
-        v0 = np.asarray(state.surface.vertices)
-        f = np.asarray(state.surface.faces)
+        v0, f = candidate.base_of(state.surface)
         v1 = v0 + candidate.displacement
         up = getattr(state.options, "up", (0, 0, 1)) if state.options is not None else (0, 0, 1)
         r_o = render.visual_profile(v0, f, np.ones(len(f), dtype=bool), up=up)

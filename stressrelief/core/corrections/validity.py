@@ -68,12 +68,38 @@ def intersecting_faces(vertices, faces, test_faces):
     cen = tri.mean(axis=1)
     rad = np.linalg.norm(tri - cen[:, None], axis=2).max(axis=1)
     lo, hi = tri.min(axis=1), tri.max(axis=1)
-    tree_all = cKDTree(cen)
-    tree_test = cKDTree(cen[test_idx])
-    pairs = tree_test.sparse_distance_matrix(tree_all, rad[test_idx].max() + rad.max(),
-                                             output_type="ndarray")
-    ia = test_idx[pairs["i"]]
-    ib = pairs["j"].astype(np.int64)
+    # candidate pairs by centre distance; the few long faces (a CAD strip along a whole neck)
+    # would make that radius span the mesh, so they are paired by bounding boxes instead
+    big = rad > 4.0 * np.median(rad)
+    small = np.flatnonzero(~big)
+    ia_parts, ib_parts = [], []
+    test_small = test_idx[~big[test_idx]]
+    if len(small) and len(test_small):
+        pairs = cKDTree(cen[test_small]).sparse_distance_matrix(
+            cKDTree(cen[small]), rad[test_small].max() + rad[small].max(),
+            output_type="ndarray")
+        ia_parts.append(test_small[pairs["i"]])
+        ib_parts.append(small[pairs["j"]])
+    big_idx = np.flatnonzero(big)
+    for b0 in range(0, len(big_idx), 256):  # long faces against the tested ones, by boxes
+        bb = big_idx[b0:b0 + 256]
+        ov = np.all(lo[bb, None] <= hi[None, test_idx], axis=2) \
+            & np.all(lo[None, test_idx] <= hi[bb, None], axis=2)
+        i, j = np.nonzero(ov)
+        ia_parts.append(test_idx[j])
+        ib_parts.append(bb[i])
+    big_test = test_idx[big[test_idx]]
+    for b0 in range(0, len(big_test), 256):  # long tested faces against every short one
+        bb = big_test[b0:b0 + 256]
+        ov = np.all(lo[bb, None] <= hi[None, small], axis=2) \
+            & np.all(lo[None, small] <= hi[bb, None], axis=2)
+        i, j = np.nonzero(ov)
+        ia_parts.append(bb[i])
+        ib_parts.append(small[j])
+    if not ia_parts:
+        return bad
+    ia = np.concatenate(ia_parts).astype(np.int64)
+    ib = np.concatenate(ib_parts).astype(np.int64)
     keep = ia != ib
     keep &= np.all(lo[ia] <= hi[ib], axis=1) & np.all(lo[ib] <= hi[ia], axis=1)
     ia, ib = ia[keep], ib[keep]
