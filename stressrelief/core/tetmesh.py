@@ -357,7 +357,10 @@ def _tetgen_cascade(surf, mesh_size_mm, radius_edge, min_dihedral_deg, preserve_
     elif coplanar_edge_fraction(surf) >= COPLANAR_EDGE_FRACTION:
         # CAD-like: slivers in flat fans (the weak figure's smallest angle is 0.03°) are
         # re-triangulated by the merge, so they are no reason for Y
-        tries = [merged, plain, keep]
+        # and when the merge moves the boundary (a thickened figure: facets within TetGen's
+        # 0.1° of coplanar), Y before M: M on such fans exploded to 4.0M tets in 234 s where Y
+        # took 12 s
+        tries = [merged, keep, plain]
     elif smallest_triangle_angle(surf) < NEEDLE_ANGLE_DEG:
         tries = [keep, plain, merged]
     else:

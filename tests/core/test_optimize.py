@@ -6,8 +6,9 @@ import pytest
 
 from stressrelief.core import analysis, examples, optimize, surface
 
-# coarse but enough: one rest orientation, two pinch grips (the head grip is the weak one)
-OPTIONS = dict(orientations=1, grips=2, mesh_size_mm=10.0)
+# coarse but enough: one rest orientation, four pinch grips; with these facets the fourth holds
+# the head alone (both fingers at x < -25 mm) and its gravity case breaks the neck
+OPTIONS = dict(orientations=1, grips=4, mesh_size_mm=10.0)
 #: facets of the weak figure here (see examples.weak_figure): 49k tets instead of 129k
 FIGURE_EDGE_MM = 4.5
 
@@ -44,6 +45,9 @@ def test_weak_figure_is_corrected_by_thickening_its_neck():
     opts = analysis.AnalysisOptions(**OPTIONS)
     res = optimize.correct(fig, opts, max_iterations=4)
     assert not res.before.printable
+    held_by_head = [c for c in res.before.cases if c.kind == "grip_gravity"
+                    and c.load.source.p1[0] < -25 and c.load.source.p2[0] < -25]
+    assert held_by_head and held_by_head[0].failed_criterion == "von_mises"
     assert res.passed, res.message
     sc = res.after.critical_stress_mpa
     assert all(c.failed_criterion is None and c.max_von_mises_mpa <= sc for c in res.after.cases)
