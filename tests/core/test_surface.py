@@ -6,12 +6,10 @@ import os
 import numpy as np
 import pytest
 import trimesh
+from conftest import shared_model
 
 from stressrelief.core import surface
 from stressrelief.core.errors import InputError
-
-MODELS = os.path.normpath(os.path.join(os.path.dirname(__file__), "..", "..", "..", "shared",
-                                       "models"))
 
 
 def box(size=(10.0, 10.0, 10.0), shift=(0.0, 0.0, 0.0)):
@@ -225,11 +223,7 @@ def test_split_long_edges_is_conforming_and_keeps_the_shape():
 
 # ----------------------------------------------------------------------------- simplification
 def _dragon():
-    path = os.path.join(MODELS, "dragon.stl")
-    if not os.path.exists(path):
-        pytest.skip("shared models not available")
-    v, f = surface.load_file(path)
-    return surface.validate(v * (100.0 / np.ptp(v, axis=0).max()), f)
+    return shared_model("dragon")
 
 
 @pytest.fixture(scope="module")

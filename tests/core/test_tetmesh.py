@@ -1,18 +1,15 @@
 # SPDX-License-Identifier: LGPL-2.1-or-later
 """Tetrahedralization: exact volume, positive Jacobians, shared midpoints, writers, sampling."""
 
-import os
 import re
 
 import numpy as np
 import pytest
 import trimesh
+from conftest import shared_model
 
 from stressrelief.core import surface, tetmesh
 from stressrelief.core.errors import InputError
-
-MODELS = os.path.normpath(os.path.join(os.path.dirname(__file__), "..", "..", "..", "shared",
-                                       "models"))
 
 
 @pytest.fixture(scope="module")
@@ -224,11 +221,7 @@ def _ico_arrays():
 
 
 def _model(name):
-    path = os.path.join(MODELS, f"{name}.stl")
-    if not os.path.exists(path):
-        pytest.skip("shared models not available")
-    v, f = surface.load_file(path)
-    return surface.validate(v * (100.0 / np.ptp(v, axis=0).max()), f)
+    return shared_model(name)
 
 
 def test_bunny_default_mesh_in_budget_and_y_first():

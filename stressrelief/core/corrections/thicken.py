@@ -529,7 +529,7 @@ def flip_coplanar_edges(vertices, faces, live=None, max_rounds=50, cos_coplanar=
         ok = ec != ed
         if live is not None:
             ok &= live[ea] | live[eb]
-        nrm = _unit(validity.face_normals(v, f))
+        nrm = validity._unit(validity.face_normals(v, f))
         ok &= np.einsum("ij,ij->i", nrm[f1], nrm[f2]) > cos_coplanar
 
         def angle(p, q, r):  # at p, between q and r
@@ -559,9 +559,6 @@ def flip_coplanar_edges(vertices, faces, live=None, max_rounds=50, cos_coplanar=
     return f
 
 
-def _unit(x):
-    return x / np.maximum(np.linalg.norm(x, axis=1, keepdims=True), 1e-300)
-
 
 def keep_flat_faces_flat(vertices, faces, displacement, max_tilt=0.2):
     """Displacement that keeps flat faces flat where it pushes a vertex nearly in their plane.
@@ -577,7 +574,7 @@ def keep_flat_faces_flat(vertices, faces, displacement, max_tilt=0.2):
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     d = np.array(displacement, dtype=np.float64)
-    nf = _unit(validity.face_normals(v, f))
+    nf = validity._unit(validity.face_normals(v, f))
     norm = np.linalg.norm(d, axis=1)
     corner_v = f.ravel()
     corner_n = np.repeat(nf, 3, axis=0)
@@ -613,8 +610,8 @@ def refine_for_field(vertices, faces, field, rel=0.25, max_turn_deg=15.0, min_ed
     d0 = field(v, _unit_vertex_normals(v, f))[0]
     f = flip_coplanar_edges(v, f, live=np.any(d0 != 0, axis=1))
     for _ in range(max_rounds):  # rounds of refinement, each vectorised
-        d, u = field(v, _unit_vertex_normals(v, f))
         nm = _unit_vertex_normals(v, f)
+        d, u = field(v, nm)
 
         def should_split(vv, edges, length, d=d, u=u, nm=nm):
             a, b = edges[:, 0], edges[:, 1]

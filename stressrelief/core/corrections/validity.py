@@ -55,6 +55,20 @@ def _segment_hits_triangle(p0, p1, a, b, c, eps):
     return cross & inside
 
 
+def _box_overlaps(lo, hi, a, b, chunk=256):
+    """(ia, ib): pairs of faces from index arrays ``a`` and ``b`` whose bounding boxes overlap
+    (``b`` in chunks: memory chunk × len(a))."""
+    ia, ib = [np.zeros(0, dtype=np.int64)], [np.zeros(0, dtype=np.int64)]
+    for b0 in range(0, len(b), chunk):  # chunks of faces, each against all of ``a``
+        bb = b[b0:b0 + chunk]
+        ov = np.all(lo[bb, None] <= hi[None, a], axis=2) & np.all(lo[None, a] <= hi[bb, None],
+                                                                  axis=2)
+        i, j = np.nonzero(ov)
+        ia.append(a[j])
+        ib.append(bb[i])
+    return np.concatenate(ia), np.concatenate(ib)
+
+
 def intersecting_faces(vertices, faces, test_faces):
     """(F,) bool: faces involved in an intersection with one of ``test_faces`` (indices or mask)."""
     vertices = np.asarray(vertices, dtype=np.float64)
@@ -80,22 +94,11 @@ def intersecting_faces(vertices, faces, test_faces):
             output_type="ndarray")
         ia_parts.append(test_small[pairs["i"]])
         ib_parts.append(small[pairs["j"]])
-    big_idx = np.flatnonzero(big)
-    for b0 in range(0, len(big_idx), 256):  # long faces against the tested ones, by boxes
-        bb = big_idx[b0:b0 + 256]
-        ov = np.all(lo[bb, None] <= hi[None, test_idx], axis=2) \
-            & np.all(lo[None, test_idx] <= hi[bb, None], axis=2)
-        i, j = np.nonzero(ov)
-        ia_parts.append(test_idx[j])
-        ib_parts.append(bb[i])
-    big_test = test_idx[big[test_idx]]
-    for b0 in range(0, len(big_test), 256):  # long tested faces against every short one
-        bb = big_test[b0:b0 + 256]
-        ov = np.all(lo[bb, None] <= hi[None, small], axis=2) \
-            & np.all(lo[None, small] <= hi[bb, None], axis=2)
-        i, j = np.nonzero(ov)
-        ia_parts.append(bb[i])
-        ib_parts.append(small[j])
+    big_idx, big_test = np.flatnonzero(big), test_idx[big[test_idx]]
+    for a, b in ((test_idx, big_idx), (big_test, small)):  # tested x long, long tested x short
+        i, j = _box_overlaps(lo, hi, a, b)
+        ia_parts.append(i)
+        ib_parts.append(j)
     if not ia_parts:
         return bad
     ia = np.concatenate(ia_parts).astype(np.int64)
