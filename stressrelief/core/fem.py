@@ -219,17 +219,9 @@ def inv3(J):
         return co / det[..., None, None], det
 
 
-def _upper_entries():
-    """Local (p, q) dof pairs with p <= q of a 30×30 element matrix, grouped for the fast path:
-    (node pair index among the 55 a <= b pairs, ij index 3i+j, p, q)."""
-    pairs = [(a, b) for a in range(10) for b in range(a, 10)]
-    out = []
-    for k, (a, b) in enumerate(pairs):
-        for i in range(3):
-            for j in range(3):
-                if a < b or i <= j:
-                    out.append((k, 3 * i + j, 3 * a + i, 3 * b + j))
-    return np.array(pairs), np.array(out)
+def _node_pairs():
+    """(55, 2) local node pairs (a, b) with a <= b of a 10-node element."""
+    return np.array([(a, b) for a in range(10) for b in range(a, 10)])
 
 
 # ----------------------------------------------------------------------------------- solution
@@ -330,14 +322,21 @@ class Model:
         self.active = np.zeros(len(nodes), dtype=bool)
         self.active[self.tets.ravel()] = True
         self.curved = curved_elements(nodes, self.tets)
+        self.node_order = None  # fill-reducing node order (Future), CHOLMOD back-end only
         self.timings_s = {}
         t0 = time.perf_counter()
-        self.K, self.node_volume = self._assemble(progress)
+        self.blocks, self.node_volume = self._assemble(progress)
         self.timings_s["assembly"] = time.perf_counter() - t0
         self.volume_mm3 = float(self.node_volume.sum())
         self._qp_L, _ = tet_rule("tet4")
         self._factors_cache = None
         self.last_solver_choice = []
+
+    @property
+    def K(self):
+        """The stiffness matrix (3N × 3N, N/mm) as symmetric CSR, built on first use: the
+        default solver path works from the node-pair blocks (``self.blocks``) alone."""
+        return self._solver().K
 
     @property
     def mass_g(self):
@@ -346,52 +345,51 @@ class Model:
 
     # -- assembly
     def _assemble(self, progress):
-        """Upper triangle of K from all elements at once (blocked), then symmetric CSR.
+        """K from all elements at once (blocked), as :class:`solvers.NodeBlocks`.
 
-        Also returns ∫N_a dV per node (N,) mm³, the consistent body-force weights (eq. 4).
+        Works on 3×3 node-pair blocks: each element gives its 55 upper (a <= b) blocks (`kb`,
+        (55, 9, C)), and their global node pairs are summed by one sort of 55·M keys, 9× fewer
+        than dof-level entries; the solver factors from these blocks directly. Also returns
+        ∫N_a dV per node (N,) mm³, the consistent body-force weights (eq. 4).
         """
         lam, mu = self.material.lame
-        M = len(self.tets)
-        _, ent = _upper_entries()
-        idx_t = np.int32 if self.n_dofs < 2 ** 31 - 1 else np.int64
-        rows = np.empty(M * len(ent), dtype=idx_t)
-        cols = np.empty_like(rows)
-        data = np.empty(M * len(ent))
-        node_volume = np.zeros(len(self.nodes))
-        rules = {}
-        for rule in ("tet4", "tet14"):
-            L, w = tet_rule(rule)
+        M, n = len(self.tets), len(self.nodes)
+        pairs = _node_pairs()
+        transposed = np.array([3 * j + i for i in range(3) for j in range(3)])
+        p, q = self.tets[:, pairs[:, 0]], self.tets[:, pairs[:, 1]]
+        uniq, inv = np.unique(np.minimum(p, q) * n + np.maximum(p, q), return_inverse=True)
+        del p, q
+        row, col = np.divmod(uniq, n)
+        blocks = solvers.NodeBlocks(row, col, np.zeros((len(uniq), 3, 3)), n)
+        if self.backend == "cholmod":  # ordering (GIL released) overlaps the element matrices
+            self.node_order = solvers.start_node_order(blocks.graph())
+        values = np.empty((9, M, 55))
+        node_volume = np.zeros(n)
+        done = 0
+        for name in ("tet4", "tet14"):
+            L, w = tet_rule(name)
             N, dN = tet10_shape(L)
-            rules[rule] = (w, N, dN)
-        offset = 0
-        for name, sel in (("tet4", np.flatnonzero(~self.curved)),
-                          ("tet14", np.flatnonzero(self.curved))):
-            w, N, dN = rules[name]
+            sel = np.flatnonzero(self.curved if name == "tet14" else ~self.curved)
             for c0 in range(0, len(sel), self.chunk):
                 e = sel[c0:c0 + self.chunk]
                 T = self.tets[e]
                 if name == "tet4":
-                    ke, det = self._straight_stiffness(T, w, dN, lam, mu)
+                    kb, det = self._straight_stiffness(T, w, dN, lam, mu)
                     wdet = det[:, None] * w
                 else:
-                    ke, wdet = self._curved_stiffness(T, w, dN, lam, mu)
-                C = len(e)
-                gd = (3 * T[:, :, None] + np.arange(3)).reshape(C, 30).T.astype(idx_t)
-                gi, gj = gd[ent[:, 2]], gd[ent[:, 3]]     # (465, C)
-                k0 = (offset + c0) * len(ent)
-                k1 = k0 + C * len(ent)
-                np.minimum(gi, gj, out=rows[k0:k1].reshape(len(ent), C))
-                np.maximum(gi, gj, out=cols[k0:k1].reshape(len(ent), C))
-                data[k0:k1] = ke.ravel()
-                node_volume += np.bincount(T.ravel(), weights=(wdet @ N).ravel(),
-                                           minlength=len(node_volume))
-                report(progress, "assemble stiffness", k1 / len(data))
-            offset += len(sel)
-        U = sp.coo_matrix((data, (rows, cols)), shape=(self.n_dofs, self.n_dofs)).tocsr()
-        del rows, cols, data
-        K = (U + U.T).tocsr()
-        K.setdiag(U.diagonal())
-        return K, node_volume
+                    kb, wdet = self._curved_stiffness(T, w, dN, lam, mu)
+                swap = (T[:, pairs[:, 0]] > T[:, pairs[:, 1]]).T  # block (q, p) = transposed
+                for ij in range(9):
+                    values[ij, e] = np.where(swap, kb[:, transposed[ij]], kb[:, ij]).T
+                node_volume += np.bincount(T.ravel(), weights=(wdet @ N).ravel(), minlength=n)
+                done += len(e)
+                report(progress, "assemble stiffness", done / M)
+        data = blocks.data.reshape(-1, 9)
+        for ij in range(9):
+            data[:, ij] = np.bincount(inv, weights=values[ij].ravel(), minlength=len(uniq))
+        del values, inv
+        blocks.symmetrize_diagonal()
+        return blocks, node_volume
 
     @staticmethod
     def _check_det(det):
@@ -401,7 +399,8 @@ class Model:
                              "remesh the part.", defect="inverted_tets")
 
     def _straight_stiffness(self, T, w, dN, lam, mu):
-        """Upper-triangle entries (465, C) of straight-sided element stiffnesses, exactly.
+        """3×3 blocks (55, 9, C) of the a <= b node pairs of straight-sided element
+        stiffnesses, exactly.
 
         J is constant, so ∇N_a = dN_a/dξ · J⁻¹ and K_(ai)(bj) = det J Σ_kl M_akbl Q_klij with
         the universal M_akbl = Σ_q w_q ∂_k N_a ∂_l N_b (the 4-point rule is exact for it) and
@@ -413,10 +412,9 @@ class Model:
         Jinv, det = inv3(J)
         self._check_det(det)
         if not hasattr(self, "_M55"):
-            pairs, ent = _upper_entries()
+            pairs = _node_pairs()
             Mfull = np.einsum("q,qak,qbl->abkl", w, dN, dN)
             self._M55 = Mfull[pairs[:, 0], pairs[:, 1]].reshape(55, 9)
-            self._ent = ent
         C = len(T)
         eye = np.eye(3)
         JJ = np.einsum("ekm,elm->ekl", Jinv, Jinv)
@@ -424,12 +422,10 @@ class Model:
              + mu * np.einsum("ekj,eli->klije", Jinv, Jinv)
              + mu * np.einsum("ekl,ij->klije", JJ, eye))
         Q *= det
-        K55 = (self._M55 @ Q.reshape(9, 9 * C)).reshape(55 * 9, C)
-        ent = self._ent
-        return K55[ent[:, 0] * 9 + ent[:, 1]], det
+        return (self._M55 @ Q.reshape(9, 9 * C)).reshape(55, 9, C), det
 
     def _curved_stiffness(self, T, w, dN, lam, mu):
-        """Upper-triangle entries (465, C) for curved elements by the 14-point rule."""
+        """Node-pair blocks (55, 9, C) of curved elements by the 14-point rule."""
         G, det = _gradients(self.nodes[T], dN)
         self._check_det(det)
         wdet = det * w
@@ -441,9 +437,9 @@ class Model:
         tr = np.einsum("eakbk->eab", A)
         Ke = lam * A + mu * A.transpose(0, 1, 4, 3, 2)
         Ke += mu * tr[:, :, None, :, None] * np.eye(3)[None, None, :, None, :]
-        Ke = Ke.reshape(C, 30, 30)
-        _, ent = _upper_entries()
-        return Ke[:, ent[:, 2], ent[:, 3]].T, wdet
+        pairs = _node_pairs()
+        blocks = Ke[:, pairs[:, 0], :, pairs[:, 1], :]     # (55, C, 3, 3)
+        return blocks.reshape(55, C, 9).transpose(0, 2, 1), wdet
 
     # -- loads
     def body_force(self, gravity):
@@ -537,8 +533,9 @@ class Model:
             def nns(free_mask):
                 return rbm[free_mask]
 
-            self._factors_cache = solvers.MultiCaseSolver(self.K, self.backend,
-                                                          near_nullspace_fn=nns)
+            self._factors_cache = solvers.MultiCaseSolver(self.blocks, self.backend,
+                                                          near_nullspace_fn=nns,
+                                                          node_order=self.node_order)
         return self._factors_cache
 
     def solve(self, fixed, gravity=(0.0, 0.0, 0.0), nodal_forces=None, face_tractions=None,
@@ -573,7 +570,7 @@ class Model:
         for k, c in enumerate(cases):
             t1 = time.perf_counter()
             u = U[:, k]
-            r = (self.K @ u - rhs[k]).reshape(-1, 3)
+            r = (self.blocks.matvec(u) - rhs[k]).reshape(-1, 3)
             r[~masks[k][::3]] = 0.0
             r[~self.active] = 0.0
             sol = self.recover(u.reshape(-1, 3), c)

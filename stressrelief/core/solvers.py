@@ -26,6 +26,7 @@ factorizations exactly by block elimination (a bordered / Schur-complement syste
 ``STRESSRELIEF_NO_CHOLMOD_C=1`` turns the ctypes binding off (scikit-sparse alone).
 """
 
+import concurrent.futures
 import ctypes
 import importlib
 import os
@@ -69,7 +70,10 @@ def available_backends():
 
 
 def default_backend():
-    """The fastest available back-end (measured: CHOLMOD, then pyamg CG, then SuperLU)."""
+    """The fastest available back-end (measured: CHOLMOD, then pyamg CG, then SuperLU).
+    pyamg is imported only when CHOLMOD is missing (its import alone takes 0.3 s)."""
+    if _import_cholmod() is not None:
+        return "cholmod"
     return available_backends()[0]
 
 
@@ -197,6 +201,165 @@ def _cholmod_c():
     return _CHOLMOD_C[0]
 
 
+class NodeBlocks:
+    """A symmetric matrix with 3 dofs per node, kept as its upper 3×3 node-pair blocks.
+
+    row, col (P,) node ids with row <= col, sorted by (row, col); data (P, 3, 3); n_nodes.
+    The FEM assembles into this form (one sort of node pairs instead of dof pairs); it gives
+    the full CSR matrix, the node adjacency graph (for orderings) and, per fixed set, the
+    permuted lower triangle CHOLMOD factors, each without sorting dof-level entries.
+    """
+
+    def __init__(self, row, col, data, n_nodes):
+        self.row, self.col = np.asarray(row), np.asarray(col)
+        self.data = np.array(data, dtype=np.float64).reshape(-1, 3, 3)
+        self.symmetrize_diagonal()
+        self.n_nodes = int(n_nodes)
+        self._idx = np.int32 if 3 * self.n_nodes < 2 ** 31 - 1 else np.int64
+
+    def symmetrize_diagonal(self):
+        """Make the diagonal blocks exactly symmetric (their sums ran in different orders)."""
+        d = self.row == self.col
+        self.data[d] = 0.5 * (self.data[d] + self.data[d].transpose(0, 2, 1))
+
+    def _indptr(self, rows, n):
+        return np.searchsorted(rows, np.arange(n + 1)).astype(self._idx)
+
+    def to_csr(self):
+        """The full symmetric matrix (3n × 3n) as CSR with sorted indices."""
+        n = self.n_nodes
+        shape = (3 * n, 3 * n)
+        indptr, col = self._indptr(self.row, n), self.col.astype(self._idx)
+        U = sp.bsr_matrix((self.data, col, indptr), shape=shape)
+        strict = self.data * (self.row != self.col)[:, None, None]
+        S = sp.bsr_matrix((strict, col, indptr), shape=shape)
+        return (U + S.T).tocsr()
+
+    @property
+    def shape(self):
+        return (3 * self.n_nodes, 3 * self.n_nodes)
+
+    def matvec(self, x):
+        """K x for x of shape (3n,) or (3n, k), straight from the blocks (no CSR needed)."""
+        x = np.asarray(x, dtype=np.float64)
+        X = x.reshape(self.n_nodes, 3, -1)
+        k = X.shape[2]
+        strict = self.row != self.col
+        # upper blocks act on x at their column node, and (transposed) on x at their row node
+        up = np.einsum("pij,pjk->pik", self.data, X[self.col]).reshape(-1, 3 * k)
+        lo = np.einsum("pji,pjk->pik", self.data[strict],
+                       X[self.row[strict]]).reshape(-1, 3 * k)
+        y = np.empty((self.n_nodes, 3 * k))
+        for j in range(3 * k):
+            y[:, j] = (np.bincount(self.row, up[:, j], self.n_nodes)
+                       + np.bincount(self.col[strict], lo[:, j], self.n_nodes))
+        return y.reshape(x.shape)
+
+    def rows(self, dofs):
+        """K[dofs] as CSR (len(dofs), 3n) for distinct dof ids, from the blocks that touch
+        their nodes (the stored pattern, structural zeros included, as in :meth:`to_csr`)."""
+        dofs = np.asarray(dofs, dtype=np.int64)
+        want = np.zeros(self.n_nodes, dtype=bool)
+        want[dofs // 3] = True
+        s1 = want[self.row]
+        s2 = want[self.col] & (self.row != self.col)
+        r = np.concatenate([self.row[s1], self.col[s2]])
+        c = np.concatenate([self.col[s1], self.row[s2]])
+        B = np.concatenate([self.data[s1], self.data[s2].transpose(0, 2, 1)])
+        pos = np.full(3 * self.n_nodes, -1, dtype=np.int64)
+        pos[dofs] = np.arange(len(dofs))
+        R = np.repeat(pos[3 * r[:, None] + np.arange(3)][:, :, None], 3, axis=2)  # (p, i, j)
+        C = np.broadcast_to(3 * c[:, None, None] + np.arange(3)[None, None, :], R.shape)
+        keep = R >= 0
+        return sp.csr_matrix((B[keep], (R[keep], C[keep])), shape=(len(dofs), 3 * self.n_nodes))
+
+    def graph(self):
+        """Node adjacency (n × n CSR, symmetric pattern, unit values, diagonal included)."""
+        n = self.n_nodes
+        G = sp.csr_matrix((np.ones(len(self.col)), self.col.astype(self._idx),
+                           self._indptr(self.row, n)), shape=(n, n))
+        return (G + G.T).tocsr()
+
+    def lower_permuted(self, node_order):
+        """Lower triangle (CSC, sorted) of the matrix restricted to the nodes ``node_order``
+        in that order (dof 3k + i of the result = dof i of node node_order[k]).
+
+        Block (p, q) lands at (r, c) = new ids of (p, q); the upper triangle of the permuted
+        matrix in CSR is its lower triangle in CSC, so blocks go to (min, max), transposed
+        when the order swaps them, and the sub-diagonal half of each diagonal block is dropped.
+        """
+        nf = len(node_order)
+        new = np.full(self.n_nodes, -1, dtype=np.int64)
+        new[node_order] = np.arange(nf)
+        r, c = new[self.row], new[self.col]
+        keep = (r >= 0) & (c >= 0)
+        r, c, blk = r[keep], c[keep], self.data[keep]
+        swap = r > c
+        blk[swap] = blk[swap].transpose(0, 2, 1)
+        lo, hi = np.where(swap, c, r), np.where(swap, r, c)
+        o = np.argsort(lo * nf + hi, kind="stable")
+        lo, hi, blk = lo[o], hi[o], blk[o]
+        B = sp.bsr_matrix((blk, hi.astype(self._idx), self._indptr(lo, nf)),
+                          shape=(3 * nf, 3 * nf)).tocsr()
+        rows = np.repeat(np.arange(3 * nf, dtype=self._idx), np.diff(B.indptr))
+        upper = B.indices >= rows
+        indptr = np.concatenate([[0], np.cumsum(upper)])[B.indptr].astype(self._idx)
+        A = sp.csc_matrix((B.data[upper], B.indices[upper], indptr), shape=B.shape)
+        A.has_sorted_indices = True
+        return A
+
+
+def node_order(graph):
+    """Fill-reducing order (n,) of a symmetric node graph (CSR; only the pattern is used):
+    METIS through CHOLMOD's analysis, postordered.
+
+    Through the ctypes binding when it is there: that call releases the GIL, so the FEM runs
+    this in a background thread while it computes the element matrices (0.9 s at 70k nodes).
+    The order of the whole graph restricted to a case's free nodes costs ~4 % more flops in the
+    factorization than ordering each case's free nodes anew (174 vs 167 Gflop, 210k dofs), and
+    is computed once for every load case.
+    """
+    n = graph.shape[0]
+    A = sp.tril(graph, format="csc")
+    A.sort_indices()
+    lib = _cholmod_c()
+    if lib is None:
+        A = sp.csc_matrix((np.ones(A.nnz), A.indices, A.indptr), shape=A.shape)
+        A.setdiag(float(n))  # any SPD values: only the pattern matters to the ordering
+        return np.asarray(_import_cholmod().analyze(A, ordering_method="metis").P())
+    common = ctypes.create_string_buffer(_CholmodC.COMMON_BYTES)
+    addr = ctypes.addressof(common)
+    lib.lib.cholmod_l_start(common)
+    try:
+        ci = ctypes.c_int
+        ci.from_address(addr + _CholmodC.OFF_PRINT).value = 0
+        ci.from_address(addr + _CholmodC.OFF_SUPERNODAL).value = 0        # symbolic only
+        ci.from_address(addr + _CholmodC.OFF_NMETHODS).value = 1
+        ci.from_address(addr + _CholmodC.OFF_METHOD0_ORDERING).value = 3  # CHOLMOD_METIS
+        indptr = np.ascontiguousarray(A.indptr, dtype=np.int64)
+        indices = np.ascontiguousarray(A.indices, dtype=np.int64)
+        S = _CholmodC.Sparse(n, n, len(indices), indptr.ctypes.data, indices.ctypes.data, None,
+                             None, None, -1, 2, 0, 0, 1, 1)  # lower, LONG, PATTERN
+        L = lib.lib.cholmod_l_analyze(ctypes.byref(S), common)
+        if not L:
+            raise MemoryError("CHOLMOD analysis failed (out of memory?)")
+        perm_ptr = ctypes.c_void_p.from_address(L + _CholmodC.F_PERM).value
+        buf = (ctypes.c_char * (8 * n)).from_address(perm_ptr)
+        perm = np.frombuffer(buf, dtype=np.int64, count=n).copy()
+        lib.lib.cholmod_l_free_factor(ctypes.byref(ctypes.c_void_p(L)), common)
+    finally:
+        lib.lib.cholmod_l_finish(common)
+    return perm
+
+
+def start_node_order(graph):
+    """:func:`node_order` in a background thread; returns a Future (``.result()``)."""
+    pool = concurrent.futures.ThreadPoolExecutor(max_workers=1)
+    future = pool.submit(node_order, graph)
+    pool.shutdown(wait=False)
+    return future
+
+
 def _lower_permuted(K, order):
     """Lower triangle of ``K[order][:, order]`` as CSC (sorted), from a symmetric CSR ``K``.
 
@@ -225,11 +388,13 @@ class CholmodFactor(Factor):
     own order.
     ``trailing`` m > 0: the last m entries of ``order`` are kept last (they must be, for
     :meth:`trailing_inverse`); needs the ctypes binding, else it is ignored.
+    ``lower``: the lower triangle of ``K[order][:, order]`` (CSC) when the caller has it
+    (:meth:`NodeBlocks.lower_permuted`), saving its extraction from K.
     """
 
     backend = "cholmod"
 
-    def __init__(self, K, cholmod, order=None, trailing=0):
+    def __init__(self, K, cholmod, order=None, trailing=0, lower=None):
         self.order = None if order is None else np.asarray(order, dtype=np.int64)
         super().__init__(K.shape[0] if order is None else len(self.order))
         # solve() takes right-hand sides over sorted(order) (the free dofs in increasing order)
@@ -242,6 +407,8 @@ class CholmodFactor(Factor):
             # CHOLMOD reads only the lower triangle of a CSC matrix; the transpose of a symmetric
             # CSR matrix is that matrix in CSC, without a copy.
             A = K.T if sp.isspmatrix_csr(K) else sp.csc_matrix(K)
+        elif lower is not None:
+            A = lower
         else:
             A = _lower_permuted(K, self.order)
         lib = _cholmod_c() if self.order is not None else None
@@ -445,13 +612,14 @@ class ScipyFactor(Factor):
         return self._lu.solve(b)
 
 
-def factorize(K, backend=None, near_nullspace=None, order=None, trailing=0):
+def factorize(K, backend=None, near_nullspace=None, order=None, trailing=0, lower=None):
     """Prepare to solve ``K x = b`` for a sparse SPD ``K`` (n, n); returns a :class:`Factor`.
 
     backend: ``"cholmod" | "pyamg" | "scipy"`` or None for :func:`default_backend`.
     near_nullspace: (n, k) modes for pyamg (the rigid-body modes of the free dofs), else ignored.
     order, trailing: cholmod only, see :class:`CholmodFactor` (the matrix factored is then
     ``K[order][:, order]``; for the other back-ends ``K[sorted(order)]`` likewise).
+    lower: cholmod with ``order`` only: that matrix's lower triangle (CSC), if already had.
     """
     t0 = time.perf_counter()
     name = default_backend() if backend is None else str(backend).lower()
@@ -465,7 +633,7 @@ def factorize(K, backend=None, near_nullspace=None, order=None, trailing=0):
         if mod is None:
             raise InputError("The cholmod back-end needs scikit-sparse (sksparse), which is not "
                              f"installed; use one of {', '.join(available_backends())}.")
-        f = CholmodFactor(K, mod, order=order, trailing=trailing)
+        f = CholmodFactor(K, mod, order=order, trailing=trailing, lower=lower)
     elif name == "pyamg":
         mod = _import_pyamg()
         if mod is None:
@@ -527,9 +695,16 @@ class MultiCaseSolver:
     records what was done per distinct fixed set.
     """
 
-    def __init__(self, K, backend=None, near_nullspace_fn=None, block=64, max_extra=6000):
-        self.K = sp.csr_matrix(K)
-        self.n = self.K.shape[0]
+    def __init__(self, K, backend=None, near_nullspace_fn=None, block=64, max_extra=6000,
+                 node_order=None):
+        # K: a sparse matrix, or NodeBlocks (then the CSR matrix is built only if a path needs
+        # it: CHOLMOD with whole-node fixed sets works from the blocks alone)
+        self.blocks = K if isinstance(K, NodeBlocks) else None
+        self._K = None if self.blocks is not None else sp.csr_matrix(K)
+        # fill-reducing order of all nodes (array or Future), restricted to each case's free
+        # nodes; None: METIS on each case's free nodes
+        self.node_order = node_order
+        self.n = K.shape[0]
         self.backend = default_backend() if backend is None else backend
         self.near_nullspace_fn = near_nullspace_fn  # free-dof mask -> (n_free, 6) modes
         self.block = block
@@ -542,6 +717,19 @@ class MultiCaseSolver:
         self.n_factorizations = 0
         self.timings_s = {"factorize": 0.0, "solve": 0.0}
         self._nodes_graph = None
+
+    @property
+    def K(self):
+        """The matrix as CSR (built from the blocks on first use)."""
+        if self._K is None:
+            self._K = self.blocks.to_csr()
+        return self._K
+
+    def _rows(self, dofs):
+        """K[dofs] (CSR) for distinct dof ids, without building K when it is not built yet."""
+        if self._K is None:
+            return self.blocks.rows(dofs)
+        return self._K[dofs]
 
     # -- ordering
     def _trailing_ok(self):
@@ -560,8 +748,16 @@ class MultiCaseSolver:
         3×3 blocks per node pair) when the masks are whole nodes, else on the dof graph."""
         cm = _import_cholmod()
         last = np.zeros(self.n, dtype=bool) if last is None else last
+        if self._node_aligned(fixed) and self._node_aligned(last) and self.node_order is not None:
+            if not isinstance(self.node_order, np.ndarray):
+                self.node_order = np.asarray(self.node_order.result())
+            p = self.node_order[~fixed[3 * self.node_order]]
+            p = np.concatenate([p[~last[3 * p]], p[last[3 * p]]])
+            return (3 * p[:, None] + np.arange(3)).ravel()
         if self._node_aligned(fixed) and self._node_aligned(last):
-            if self._nodes_graph is None:
+            if self._nodes_graph is None and self.blocks is not None:
+                self._nodes_graph = self.blocks.graph()
+            elif self._nodes_graph is None:
                 G = self.K[::3][:, ::3]
                 self._nodes_graph = sp.csr_matrix((np.ones(G.nnz), G.indices, G.indptr),
                                                   shape=G.shape)
@@ -582,7 +778,11 @@ class MultiCaseSolver:
             t0 = time.perf_counter()
             order = self._order(fixed, last)
             m = 0 if last is None else int(np.count_nonzero(last))
-            f = factorize(self.K, "cholmod", order=order, trailing=m)
+            lower = None
+            if self.blocks is not None and self._node_aligned(fixed):
+                lower = self.blocks.lower_permuted(order[::3] // 3)
+            f = factorize(self.K if lower is None else None, "cholmod", order=order,
+                          trailing=m, lower=lower)
             f.time_s = time.perf_counter() - t0
         else:
             Kff = self.K[free][:, free]
@@ -608,7 +808,7 @@ class MultiCaseSolver:
         S = np.flatnonzero(base & ~fx)
         if len(S):
             nb = np.zeros(self.n, dtype=bool)
-            nb[self.K[S].indices] = True
+            nb[self._rows(S).indices] = True
             om |= nb & ~base
         return om
 
@@ -685,9 +885,8 @@ class MultiCaseSolver:
                 Y = f.solve(rhs[free][:, list(idx) + idx_all])  # base cases and K_ff⁻¹ b_f
                 out[np.ix_(free, idx)] = Y[:, :len(idx)]
                 self.choice.append("factor")
-                G = f.trailing_inverse()
                 self._solve_shared(base, free, f, union, chosen, rhs, out, Yf=Y[:, len(idx):],
-                                   G=G, omega_dofs=None if G is None else f.order[-len(G):])
+                                   trailing=True)
             else:
                 out[np.ix_(free, idx)] = f.solve(rhs[free][:, idx])
                 self.choice.append("factor")
@@ -715,35 +914,42 @@ class MultiCaseSolver:
             self.timings_s["solve"] += time.perf_counter() - t0
         return out
 
-    def _solve_shared(self, base, free, f, union, chosen, rhs, out, Yf=None, G=None,
-                      omega_dofs=None):
+    def _solve_shared(self, base, free, f, union, chosen, rhs, out, Yf=None, trailing=False):
         """Solve the ``chosen`` groups with the factor of ``base`` (see the class docstring).
 
-        Yf: K_ff⁻¹ b_f of the chosen cases if already solved; G: (K_ff⁻¹)_ΩΩ over the dofs
-        ``omega_dofs`` (from the factor's trailing block), or None for dense back-substitutions.
+        Yf: K_ff⁻¹ b_f of the chosen cases if already solved; trailing: take G = (K_ff⁻¹)_ΩΩ
+        from the factor's trailing block (else, or if it cannot, dense back-substitutions).
         """
+        G = f.trailing_inverse() if trailing else None
         S_all = np.flatnonzero(union & base)     # base dofs freed by some case
         R_all = np.flatnonzero(union & ~base)    # base-free dofs fixed by some case
         ns, nr = len(S_all), len(R_all)
         m = ns + nr
         pos = np.full(self.n, -1)
         pos[free] = np.arange(len(free))
-        Kf = self.K[free]
-        C = sp.hstack([Kf[:, S_all], sp.csc_matrix((np.ones(nr), (pos[R_all], np.arange(nr))),
+        KS = self._rows(S_all)
+        KfS = KS.T.tocsr()[free]  # = K[free][:, S_all] (K symmetric), no copy of K
+        C = sp.hstack([KfS, sp.csc_matrix((np.ones(nr), (pos[R_all], np.arange(nr))),
                                                    shape=(len(free), nr))], format="csc")
+        n_omega = None if G is None else len(G)
         if G is not None:
-            # every nonzero row of C is in Ω: Cᵀ K_ff⁻¹ C = C_Ωᵀ G C_Ω (sparse × dense only)
-            C_om = C[pos[omega_dofs]]
+            # every nonzero row of C is in Ω: Cᵀ K_ff⁻¹ C = C_Ωᵀ G C_Ω (sparse × dense only);
+            # G (m×m) is dropped as soon as it is used, for the peak memory
+            C_om = C[pos[f.order[-n_omega:]]]
             if C_om.nnz != C.nnz:
                 raise RuntimeError("internal: C has rows outside the trailing block")
-            CtY = np.asarray(C_om.T @ np.asarray(C_om.T @ G).T)
+            X = np.asarray(C_om.T @ G)
+            del G
+            CtY = np.asarray(C_om.T @ X.T)
+            del X
         else:
             CtY = np.empty((m, m))
             for j0 in range(0, m, self.block):
                 cols = slice(j0, min(m, j0 + self.block))
                 CtY[:, cols] = C.T @ f.solve(C[:, cols].toarray())
-        CtY = 0.5 * (CtY + CtY.T)  # symmetric in exact arithmetic
-        Kss = self.K[S_all][:, S_all].toarray() if ns else np.zeros((0, 0))
+        CtY += CtY.T  # symmetric in exact arithmetic
+        CtY *= 0.5
+        Kss = KS[:, S_all].toarray() if ns else np.zeros((0, 0))
         where = np.full(self.n, -1)
         where[S_all] = np.arange(ns)
         where[R_all] = ns + np.arange(nr)
@@ -767,7 +973,7 @@ class MultiCaseSolver:
             zs.append((S, R, z))
             col += k
         Uf = f.solve(Bf - corr)
-        via = "solves" if G is None else f"Ω {len(G)}"
+        via = "solves" if n_omega is None else f"Ω {n_omega}"
         col = 0
         for (_fx, ix), (S, R, z) in zip(chosen, zs):
             k = len(ix)

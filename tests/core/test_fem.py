@@ -95,6 +95,34 @@ def test_patch_test_linear_field(curved):
     assert np.abs(Ku - f).max() < 1e-10 * np.abs(f).max()
 
 
+@pytest.mark.parametrize("curved", [False, True])
+def test_stiffness_equals_naive_b_matrix_assembly(curved):
+    """K equals Σ_e Σ_q w_q det J Bᵀ D B assembled one element at a time with the textbook
+    6×30 strain-displacement matrix and a dense global matrix (an independent reference)."""
+    nodes, tets = _perturbed_mesh(curved, seed=3)
+    mat = fem.Material(E=2000.0, nu=0.3)
+    model = fem.Model(nodes, tets, mat)
+    D = mat.elasticity_matrix()
+    L, w = fem.tet_rule("tet14")
+    _, dN = fem.tet10_shape(L)
+    Kref = np.zeros((3 * len(nodes), 3 * len(nodes)))
+    for t in tets:
+        X = nodes[t]
+        dofs = (3 * t[:, None] + np.arange(3)).ravel()
+        for q in range(len(w)):
+            J = X.T @ dN[q]
+            G = dN[q] @ np.linalg.inv(J)                 # (10, 3) ∂N_a/∂x_k
+            B = np.zeros((6, 30))
+            for a in range(10):
+                gx, gy, gz = G[a]
+                B[:, 3 * a:3 * a + 3] = [[gx, 0, 0], [0, gy, 0], [0, 0, gz],
+                                         [gy, gx, 0], [0, gz, gy], [gz, 0, gx]]
+            Kref[np.ix_(dofs, dofs)] += w[q] * np.linalg.det(J) * B.T @ D @ B
+    K = model.K.toarray()
+    assert np.abs(K - Kref).max() < 1e-11 * np.abs(Kref).max()
+    assert np.array_equal(K, K.T)
+
+
 def test_free_body_has_exactly_six_zero_eigenvalues():
     nodes, tets = _perturbed_mesh(curved=False)
     model = fem.Model(nodes, tets, fem.Material(E=1000.0, nu=0.3))

@@ -5,6 +5,7 @@ import sys
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 from stressrelief.core import fem, solvers, structured, tetmesh
 from stressrelief.core.errors import InputError
@@ -63,8 +64,15 @@ def test_solve_many_reuse_equals_direct_solves(block, trailing, monkeypatch):
     if not trailing:  # without the ctypes binding: Schur complement by back-substitutions
         monkeypatch.setenv("STRESSRELIEF_NO_CHOLMOD_C", "1")
     assert (solvers._cholmod_c() is not None) == trailing
-    # block elimination reuse on: force the reuse path by pretending factoring is very costly
-    solver = solvers.MultiCaseSolver(model.K, "cholmod")
+    # block elimination reuse on: force the reuse path by pretending factoring is very costly.
+    # With the binding: the Model's path (node blocks, one node order of the whole mesh);
+    # without: a CSR K and METIS per fixed set.
+    if trailing:
+        order = solvers.node_order(model.blocks.graph())
+        assert np.array_equal(np.sort(order), np.arange(len(model.nodes)))
+        solver = solvers.MultiCaseSolver(model.blocks, "cholmod", node_order=order)
+    else:
+        solver = solvers.MultiCaseSolver(model.K, "cholmod")
     solver.factor_time_hint = 1e9
     model._factors_cache = solver
     sols = model.solve_many(cases)
@@ -177,3 +185,53 @@ def test_unknown_backend_and_singular_matrix():
     for name in ("cholmod", "scipy"):
         with pytest.raises(InputError):
             solvers.factorize(K, name).solve(np.ones(2))
+
+
+def test_node_blocks_give_the_same_matrices_as_dof_level_extraction(block):
+    """The block path (assembly -> NodeBlocks) gives K, its node graph and every permuted lower
+    triangle exactly as the dof-level extraction from K does."""
+    model, _ = block
+    nb = model.blocks
+    assert abs(nb.to_csr() - model.K).max() == 0.0
+    G, H = model.K[::3][:, ::3], nb.graph()     # same stored pattern (values may be 0 in K)
+    assert np.array_equal(G.indptr, H.indptr) and np.array_equal(G.indices, H.indices)
+    rng = np.random.default_rng(5)
+    nodes = rng.permutation(len(model.nodes))[: 2 * len(model.nodes) // 3]
+    dofs = (3 * nodes[:, None] + np.arange(3)).ravel()
+    A = nb.lower_permuted(nodes)
+    B = solvers._lower_permuted(model.K, dofs)
+    assert A.shape == B.shape and A.has_sorted_indices
+    assert np.array_equal(A.indptr, B.indptr) and np.array_equal(A.indices, B.indices)
+    assert np.array_equal(A.data, B.data)
+    x = rng.standard_normal((model.n_dofs, 2))
+    np.testing.assert_allclose(nb.matvec(x), model.K @ x, rtol=0,
+                               atol=1e-12 * abs(model.K).max() * np.abs(x).max())
+    np.testing.assert_allclose(nb.matvec(x[:, 0]), model.K @ x[:, 0], rtol=0,
+                               atol=1e-12 * abs(model.K).max() * np.abs(x).max())
+    some = rng.choice(model.n_dofs, 40, replace=False)
+    R, Kr = nb.rows(some), model.K[some]
+    assert np.array_equal(R.indptr, Kr.indptr) and np.array_equal(R.indices, Kr.indices)
+    assert np.array_equal(R.data, Kr.data)
+
+
+def test_node_order_is_a_fill_reducing_permutation(block, monkeypatch):
+    """METIS through the binding and through scikit-sparse: permutations of all nodes, both
+    far below the natural order's fill (measured by CHOLMOD's flop count of the analysis)."""
+    model, _ = block
+    G = model.blocks.graph()
+    a = solvers.node_order(G)
+    monkeypatch.setenv("STRESSRELIEF_NO_CHOLMOD_C", "1")
+    b = solvers.node_order(G)
+    n = len(model.nodes)
+    for p in (a, b):
+        assert np.array_equal(np.sort(p), np.arange(n))
+    cm = solvers._import_cholmod()
+
+    def fill(p):  # nnz of L for K's pattern in order p (diagonally dominant values: SPD)
+        A = model.blocks.lower_permuted(p)
+        A = sp.csc_matrix((np.full(A.nnz, -1.0), A.indices, A.indptr), shape=A.shape)
+        A.setdiag(float(A.shape[0]))
+        return cm.cholesky(A, ordering_method="natural").L().nnz
+
+    natural = fill(np.arange(n))
+    assert fill(a) < 0.7 * natural and fill(b) < 0.7 * natural
