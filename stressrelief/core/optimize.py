@@ -10,12 +10,15 @@
    only (``eval_cases``, default 1: the same rest orientation / pinch grip re-applied to a new tet
    mesh, :func:`evaluate_cases`) and score it with its kind's δe and δv,
    γ = wψ(0.7·δe + 0.3·δv) (eq. 9);
-4. apply the lowest-γ candidate and re-analyse it fully (every load case, grips and rest
-   orientations re-derived from the new shape): that is the next state;
+4. of the candidates that lower σ/σ_allowed of the failed criterion (von Mises or layer
+   tension, :func:`overstress_ratio`), apply the lowest-γ one and re-analyse it fully (every
+   load case, grips and rest orientations re-derived from the new shape): the next state. A
+   candidate whose surface cannot be meshed is skipped;
 5. stop when every case is ≤ σc (passed), or when ``max_iterations`` corrections were applied,
    the added material would exceed ``max_added_volume_frac`` of the input volume, no candidate is
-   left, or the best one no longer lowers the maximum stress (not passed; the message names the
-   case still too weak and by how much).
+   left, or none lowers the stress (not passed; the message names the case still too weak and
+   by how much). A grip pressure case whose mean contact pressure under the finger is above σc
+   stops the loop before any proposal (:func:`contact_pressure_mpa`: no shape change helps).
 
 Evaluation cost: one tet mesh + ``eval_cases`` solves per candidate, plus one full analysis per
 iteration. Thickening proposes ``2^k − 1`` combinations of k ≤ ``max_components`` components.
@@ -28,6 +31,7 @@ import numpy as np
 
 from stressrelief.core import corrections
 from stressrelief.core.corrections.base import CorrectionState
+from stressrelief.core.errors import InputError
 from stressrelief.core.progress import report
 
 
@@ -53,14 +57,89 @@ def average_stress_mpa(result):
     return float(np.sum(w * case.solution.von_mises_element_max) / np.sum(w))
 
 
+def overstress_ratio(case, critical_stress_mpa, layer_critical_stress_mpa):
+    """σ/σ_allowed of one CaseResult under both criteria of analysis §3.2.2 (dimensionless).
+
+    max(von Mises / σc, layer tension / (λ·k_z·S_m)): a case passes exactly when this is ≤ 1,
+    whichever criterion fails. A candidate is judged by this ratio, not by its von Mises stress
+    alone: a case that fails on layer tension (a wing held at its tip, bent across the layers)
+    can be fixed while its von Mises stress, already below σc, does not drop.
+    """
+    ratio = float(case.max_von_mises_mpa) / float(critical_stress_mpa)
+    lt = float(getattr(case, "max_layer_tension_mpa", 0.0) or 0.0)
+    if lt > 0.0 and layer_critical_stress_mpa:
+        ratio = max(ratio, lt / float(layer_critical_stress_mpa))
+    return ratio
+
+
+def contact_pressure_mpa(result, case):
+    """Mean contact pressure (MPa) under the loaded finger of a grip pressure case, else 0.
+
+    F_grip over the area (mm², linear faces) of the patch it is spread on (``patch_faces[1]``
+    of the tet mesh boundary). The compressive normal stress under the finger averages this
+    pressure whatever the shape behind it, and a thickening changes neither term: the grip
+    force comes from the weight and its torque about the grip axis (eq. 2; thickening only
+    adds weight) and the patch is the fingertip's (radius r_f, paper §3.1). See
+    :func:`contact_limited_cases` for when that pressure alone breaks the part.
+    """
+    spec = getattr(case, "load", None)
+    if getattr(case, "kind", "") != "grip_pressure" or spec is None or len(spec.patch_faces) < 2:
+        return 0.0
+    from stressrelief.core import loads as loads_mod
+
+    tm = result.tetmesh
+    tri = np.asarray(tm.boundary)[np.asarray(spec.patch_faces[1])][:, :3]
+    area = float(loads_mod.face_geometry(tm.nodes, tri)[2].sum())
+    return float(spec.force_n) / area if area > 0 else float("inf")
+
+
+def halfspace_von_mises_factor(nu):
+    """max von Mises / p under a uniform pressure p on a disc of an elastic half-space.
+
+    On the axis at depth z (patch radius 1) σ_z = −p(1 − z³/s³) and
+    σ_r = σ_θ = −p/2 ((1 + 2ν) − 2(1 + ν) z/s + z³/s³), s = √(1 + z²) (Timoshenko & Goodier
+    §138), so von Mises = |σ_z − σ_r|; its maximum, 0.64 at z ≈ 0.66 for ν = 0.36 (0.666 for
+    ν = 0.3), lies below the surface. A thicker part tends to this half-space, so it is the
+    least von Mises stress a finger's mean pressure p causes whatever the shape behind it.
+    """
+    z = np.linspace(0.0, 3.0, 3001)
+    s = np.sqrt(1.0 + z * z)
+    sz = -(1.0 - z ** 3 / s ** 3)
+    sr = -0.5 * ((1.0 + 2.0 * nu) - 2.0 * (1.0 + nu) * z / s + z ** 3 / s ** 3)
+    return float(np.abs(sz - sr).max())
+
+
+def contact_limited_cases(result):
+    """Failing grip pressure cases that no shape can save: [(case, pressure MPa)].
+
+    The mean contact pressure p under the finger (:func:`contact_pressure_mpa`) causes at least
+    ``halfspace_von_mises_factor(ν)``·p (0.64·p for ν = 0.36) of von Mises stress even in an
+    arbitrarily thick body; when that is above σc, thickening cannot make the case pass.
+    """
+    sc = float(result.critical_stress_mpa)
+    k = halfspace_von_mises_factor(float(result.material.nu))
+    out = []
+    for c in result.cases:  # loop over load cases
+        if c.failed_criterion != "von_mises":  # a pressure is compressive, not layer tension
+            continue
+        p = contact_pressure_mpa(result, c)
+        if k * p > sc:
+            out.append((c, p))
+    return out
+
+
 @dataclass
 class CaseEvaluation:
-    """Stress of a candidate surface under a few load cases (see :func:`evaluate_cases`)."""
+    """Stress of a candidate surface under a few load cases (see :func:`evaluate_cases`).
+
+    ``max_overstress``: the largest :func:`overstress_ratio` of the evaluated cases.
+    """
 
     cases: list
     max_von_mises_mpa: float
     surface_von_mises_mpa: np.ndarray   # (V,) MPa, max over the evaluated cases
     tets: int
+    max_overstress: float = 0.0
 
 
 def evaluate_cases(surface, options, cases):
@@ -101,8 +180,12 @@ def evaluate_cases(surface, options, cases):
            for sp, sol in zip(specs, solutions)]
     per = analysis.nodal_to_points(tm, np.stack([s.von_mises_nodal for s in solutions]),
                                    surf.vertices)
+    lam, s_m = float(options.lambda_), float(material.yield_strength)
+    k_z = min(float(getattr(material, "layer_factor", 1.0)), 1.0)
+    ratio = max(overstress_ratio(c, lam * s_m, lam * k_z * s_m if k_z < 1.0 else None)
+                for c in res)
     return CaseEvaluation(res, max(c.max_von_mises_mpa for c in res), per.max(axis=0),
-                          len(tm.tets))
+                          len(tm.tets), ratio)
 
 
 def _density_kg_m3(options):
@@ -246,6 +329,19 @@ def correct(surface, options=None, methods=("thicken",), max_iterations=5,
                                 surface, density, [], timings)
 
     current, result = surface, before
+    limited = contact_limited_cases(before)
+    if limited:
+        # no thickening can help (see contact_pressure_mpa): say so instead of trying
+        c, p = limited[0]
+        k = halfspace_von_mises_factor(float(before.material.nu))
+        message = (f"no correction can help: load case {c.id} squeezes with "
+                   f"{c.force_n:.0f} N, a mean contact pressure of {p:.1f} MPa under the "
+                   f"finger, which stresses even an infinitely thick part to {k * p:.1f} MPa "
+                   f"> σc {before.critical_stress_mpa:.2f} MPa; " + _still_weak_message(before))
+        timings["total"] = time.perf_counter() - t0
+        report(progress, "correct", 1.0)
+        return CorrectionResult(surface, [], before, before, False, message, surface, density,
+                                [], timings)
     v_budget = max_added_volume_frac * float(surface.volume_mm3)
     added = 0.0
     applied, iterations = [], []
@@ -257,6 +353,11 @@ def correct(surface, options=None, methods=("thicken",), max_iterations=5,
         worst = state.worst_case
         failing = state.overstressed_cases() or [worst]
         proposals = [(pl, c) for pl in plugins for c in pl.propose(state)]
+        # candidates are judged by the criterion that fails (von Mises or layer tension), as
+        # σ/σ_allowed of the cases they are evaluated under
+        judged = failing[:max(1, int(eval_cases))]
+        ratio0 = max(overstress_ratio(c, result.critical_stress_mpa,
+                                      result.layer_critical_stress_mpa) for c in judged)
         evaluated, log = [], []
         for k, (pl, cand) in enumerate(proposals):  # loop over a handful of candidates
             report(progress, "correct: evaluate", frac0 + k / max(len(proposals), 1)
@@ -265,8 +366,14 @@ def correct(surface, options=None, methods=("thicken",), max_iterations=5,
                 log.append({**cand.summary(), "skipped": "added volume over the limit"})
                 continue
             new_surface = cand.apply(current)
-            ev = evaluate_cases(new_surface, options, failing[:max(1, int(eval_cases))])
+            try:
+                ev = evaluate_cases(new_surface, options, judged)
+            except InputError as exc:  # e.g. TetGen left an inverted tet: try the others
+                log.append({**cand.summary(), "skipped": f"not analysable: {exc}"})
+                continue
             cand.stress_after_mpa = float(ev.max_von_mises_mpa)
+            cand.info["overstress_before"] = float(ratio0)
+            cand.info["overstress_after"] = float(ev.max_overstress)
             cand.effectiveness = pl.effectiveness(cand, ev.surface_von_mises_mpa, state)
             cand.visual_impact = pl.visual_impact(cand, state)
             cand.cost = pl.cost(cand)
@@ -279,14 +386,24 @@ def correct(surface, options=None, methods=("thicken",), max_iterations=5,
             message = ("no correction left to try within the limits; "
                        + _still_weak_message(result))
             break
-        _, _, best, new_surface, ev = min(evaluated, key=lambda e: (e[0], e[1]))
-        if ev.max_von_mises_mpa >= 0.999 * max(c.max_von_mises_mpa
-                                              for c in failing[:max(1, int(eval_cases))]):
-            message = ("the best correction no longer lowers the stress; "
+        # only a candidate that lowers the failing stress is worth applying; of those the
+        # lowest γ (eq. 9); if its full re-analysis cannot be meshed, the next one
+        lowering = sorted((e for e in evaluated if e[4].max_overstress < 0.999 * ratio0),
+                          key=lambda e: (e[0], e[1]))
+        new_result = None
+        for _, _, best, new_surface, _ev in lowering:  # usually the first one
+            report(progress, "correct: re-analyse", frac0 + 1.0 / (max_iterations + 1))
+            try:
+                new_result = analyze(new_surface)  # every case, re-derived for the new shape
+                break
+            except InputError as exc:
+                best.info["rejected"] = f"re-analysis failed: {exc}"
+        if new_result is None:
+            lowest = min(e[4].max_overstress for e in evaluated)
+            message = ("no correction lowers the stress (the best candidate changes "
+                       f"σ/σ_allowed by {100 * (lowest / ratio0 - 1):+.0f} %); "
                        + _still_weak_message(result))
             break
-        report(progress, "correct: re-analyse", frac0 + 1.0 / (max_iterations + 1))
-        new_result = analyze(new_surface)  # every load case, re-derived for the new shape
         added += best.added_volume_mm3
         applied.append({**best.summary(), "iteration": it + 1,
                         "count": max(1, len(best.parts)),

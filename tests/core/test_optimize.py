@@ -1,8 +1,10 @@
 # SPDX-License-Identifier: LGPL-2.1-or-later
-"""The correction loop (paper §4): a weak figure is corrected, a printable block is untouched."""
+"""The correction loop (paper §4): a weak figure and a scanned plane's wing are corrected, a
+printable block is untouched."""
 
 import numpy as np
 import pytest
+from conftest import shared_model
 
 from stressrelief.core import analysis, examples, optimize, surface
 
@@ -95,3 +97,86 @@ def test_weak_figure_is_corrected_by_thickening_its_neck():
     assert row["material_after_g"] > row["material_before_g"]
     js = res.to_json()
     assert js["passed"] is True and js["table"] == row
+
+
+#: the plane scaled to 250 mm in ABS: its third pinch grip holds the left wing near the tip
+#: (fingers 3 mm apart across the wing) and the plane's weight bends the wing there across
+#: the layers (layer tension 4.5 MPa > λ·k_z·S_m = 4.29 MPa, von Mises only 3 MPa)
+PLANE_SIZE_MM = 250.0
+PLANE_OPTIONS = dict(material="ABS", orientations=2, grips=3)
+
+
+@pytest.mark.slow
+def test_scanned_plane_wing_is_corrected_by_thickening():
+    import manifold3d
+
+    plane = shared_model("plane", PLANE_SIZE_MM)
+    opts = analysis.AnalysisOptions(**PLANE_OPTIONS)
+    res = optimize.correct(plane, opts, max_iterations=3)
+    bad = [c for c in res.before.cases if c.failed_criterion is not None]
+    assert bad and bad[0].kind == "grip_gravity" and bad[0].failed_criterion == "layer_tension"
+    wing = np.asarray(bad[0].layer_tension_location_mm)
+    assert abs(wing[1]) > 0.25 * PLANE_SIZE_MM  # out on a wing, not at the fuselage
+    assert res.passed, res.message
+    after = res.after
+    assert all(c.failed_criterion is None and c.max_von_mises_mpa <= after.critical_stress_mpa
+               and c.max_layer_tension_mpa <= after.layer_critical_stress_mpa
+               for c in after.cases)
+    assert res.corrections and all(c["kind"] == "thicken" for c in res.corrections)
+    assert all(c["overstress_after"] < c["overstress_before"] for c in res.corrections)
+    v0, f = plane.vertices, plane.faces
+    v1, f1 = res.surface.vertices, res.surface.faces
+    n0 = len(v0)
+    assert len(v1) >= n0
+    # only the wing round the failing spot moved; everything else (fuselage, other wing, tail)
+    # is exactly where it was
+    moved = np.linalg.norm(v1[:n0] - v0, axis=1)
+    assert 0 < np.count_nonzero(moved) <= sum(c["vertices_moved"] for c in res.corrections)
+    assert np.all(np.linalg.norm(v0[moved > 0] - wing, axis=1) < 0.2 * PLANE_SIZE_MM)
+    assert np.all(moved[np.linalg.norm(v0 - wing, axis=1) >= 0.2 * PLANE_SIZE_MM] == 0.0)
+    m = manifold3d.Manifold(manifold3d.Mesh(vert_properties=v1.astype(np.float32),
+                                            tri_verts=f1.astype(np.uint32)))
+    assert m.status() == manifold3d.Error.NoError
+    assert len(surface.self_intersections(v1, f1)) == 0
+    surface.validate(v1, f1)
+    amount = sum(c["thickening_amount_mm"] for c in res.corrections)
+    assert _hausdorff(v0, f, v1, f1) <= amount + 1e-6
+    row = res.table_row()
+    assert row["corrections"].endswith("t")
+    assert row["material_after_g"] > row["material_before_g"]
+
+
+@pytest.mark.parametrize("nu,factor,depth", [(0.3, 0.666, 0.637), (0.36, 0.638, 0.658)])
+def test_halfspace_factor_matches_the_uniform_disc_load_solution(nu, factor, depth):
+    # Johnson, Contact Mechanics §3.4: under a uniform pressure p on a disc of radius a the
+    # largest shear stress, 0.33 p for ν = 0.3, is on the axis at z = 0.64 a (von Mises 2τ)
+    assert optimize.halfspace_von_mises_factor(nu) == pytest.approx(factor, abs=1e-3)
+
+
+def test_contact_limited_case_stops_the_loop_with_its_reason():
+    """A pinch whose mean finger pressure breaks even a half-space: F over the loaded patch's
+    area, independently summed here; the loop refuses before proposing and says why."""
+    import dataclasses
+
+    block = examples.solid_block()
+    opts = analysis.AnalysisOptions(orientations=1, grips=1, mesh_size_mm=15.0)
+    res = analysis.analyze(block, opts)
+    press = [c for c in res.cases if c.kind == "grip_pressure"][0]
+    tm = res.tetmesh
+    tri = np.asarray(tm.boundary)[np.asarray(press.load.patch_faces[1])][:, :3]
+    x = tm.nodes[tri]
+    area = 0.5 * np.linalg.norm(np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]), axis=1).sum()
+    p = optimize.contact_pressure_mpa(res, press)
+    assert p == pytest.approx(press.force_n / area, rel=1e-9) and p > 0
+    assert optimize.contact_pressure_mpa(res, res.cases[0]) == 0.0  # a rest case has no finger
+    k = optimize.halfspace_von_mises_factor(res.material.nu)
+    # the same case with σc just below / above k·p, as if it failed on von Mises
+    failing = dataclasses.replace(press, failed_criterion="von_mises")
+    low = dataclasses.replace(res, cases=[failing], critical_stress_mpa=0.99 * k * p,
+                              printable=False)
+    high = dataclasses.replace(low, critical_stress_mpa=1.01 * k * p)
+    assert [c.id for c, _ in optimize.contact_limited_cases(low)] == [press.id]
+    assert optimize.contact_limited_cases(high) == []
+    out = optimize.correct(block, opts, analyze=lambda s, o: low)
+    assert not out.passed and out.corrections == [] and out.surface is block
+    assert "no correction can help" in out.message and press.id in out.message

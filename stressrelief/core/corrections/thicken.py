@@ -40,8 +40,9 @@ that surface
   foot of a neck) would otherwise just slide into their neighbours; those vertices instead make
   room for the thickened wall by relaxing in their own tangent plane (``slide_iterations``).
 Validity is *checked*, not assumed: the displacement is applied in ``n_steps`` increments, and
-after each increment every face touching a moved vertex is tested (``validity.invalid_faces``:
-no degenerate or flipped face, no fold, no intersection with any other face of the mesh). Vertices
+after each increment every face touching a vertex moved in it is tested
+(``validity.invalid_faces``: no degenerate or flipped face, no fold, no intersection with any
+other face of the mesh). Vertices
 of failing faces fall back to their last valid position and retry with half the step; after
 ``max_halvings`` they stop where they are. Since the input surface is valid and every accepted
 state passes the checks against the whole mesh, the output is a closed, outward-oriented,
@@ -662,14 +663,17 @@ def displace_safely(vertices, faces, target, n_steps=4, max_halvings=5):
             changed = trial != frac
             if not changed.any():
                 break
-            bad = validity.invalid_faces(x, faces, ref_n, trial > 0, pairs, ref_dots)
+            # only faces touching a vertex moved in this trial can have become invalid: the
+            # others are as in the last accepted state, valid among themselves, and every pair
+            # with a changed face is tested (against the whole mesh)
+            bad = validity.invalid_faces(x, faces, ref_n, changed, pairs, ref_dots)
             checks += 1
             if not bad.any():
                 break
             culprit = np.zeros(len(vertices), dtype=bool)
             culprit[faces[bad].ravel()] = True
             culprit &= changed
-            if not culprit.any():  # a face made invalid only by vertices already accepted
+            if not culprit.any():  # cannot happen (a bad face touches a changed vertex): safety
                 culprit = changed
             trial = np.where(culprit, frac, trial)
             step = np.where(culprit, 0.5 * step, step)
