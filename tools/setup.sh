@@ -18,8 +18,10 @@ say() { printf 'setup: %s\n' "$*" >&2; }
 
 # --- Debian packages ---------------------------------------------------------------------------
 # libopenblas0-pthread: without it Debian's reference BLAS makes CHOLMOD ~3x slower
+# python3-lxml and networkx (pip, below): what trimesh needs to read and write 3MF
 APT_PKGS=(freecad calculix-ccx libsuitesparse-dev libopenblas0-pthread python3-dev python3-pip
-          python3-numpy python3-scipy python3-pil cython3 python3-setuptools python3-wheel)
+          python3-numpy python3-scipy python3-pil python3-lxml cython3 python3-setuptools
+          python3-wheel)
 [ "$WANT_TEST" = 1 ] && APT_PKGS+=(python3-pytest xvfb xauth)
 missing=()
 for p in "${APT_PKGS[@]}"; do
@@ -52,7 +54,7 @@ pip_target() { "$FC_PY" -m pip install -q --disable-pip-version-check --no-deps 
 # name:import-name pairs, versions pinned to what the tests were run with
 PIP_PKGS=("trimesh==5.2.4:trimesh" "manifold3d==3.5.5:manifold3d" "tetgen==0.8.4:tetgen"
           "pytetwild==0.4.2:pytetwild.pytetwild" "rtree==1.4.1:rtree" "pyamg==4.2.3:pyamg"
-          "fast-simplification==0.2.0:fast_simplification")
+          "fast-simplification==0.2.0:fast_simplification" "networkx==3.4.2:networkx")
 todo=()
 for entry in "${PIP_PKGS[@]}"; do
   spec="${entry%%:*}"; mod="${entry##*:}"

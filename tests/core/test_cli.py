@@ -341,6 +341,31 @@ def test_correct_printable_block_comes_back_unchanged(tmp_path):
     assert m.volume == pytest.approx(24000.0, rel=1e-9)
 
 
+@pytest.mark.parametrize("ext", [".obj", ".3mf", ".FCStd"])
+def test_correct_writes_every_output_format(tmp_path, ext):
+    """OBJ and 3MF read back as the same closed block; FCStd holds the model and its corrected
+    mesh as Mesh features, plus the analysis of the corrected mesh."""
+    p = write_stl(tmp_path / "block.stl", *box((40, 30, 20)))
+    out = tmp_path / ("fixed" + ext)
+    r = run("correct", p, "-o", out, "--orientations", 1, "--grips", 1, "--mesh-size", 8)
+    assert r.returncode == 0, r.stderr
+    if ext != ".FCStd":
+        import trimesh
+
+        m = trimesh.load(out, force="mesh")
+        assert m.is_watertight and m.volume == pytest.approx(24000.0, rel=1e-6)
+        # and the written file is a valid input (3MF reading needs networkx too)
+        r = run("analyze", out, "--orientations", 1, "--grips", 0, "--mesh-size", 10)
+        assert r.returncode == 0, r.stderr
+        return
+    import zipfile
+
+    with zipfile.ZipFile(out) as z:
+        doc = z.read("Document.xml").decode("utf-8")
+    assert doc.count('type="Mesh::Feature"') >= 2, doc[:2000]
+    assert "_corrected" in doc
+
+
 def test_correct_bad_options(tmp_path):
     p = write_stl(tmp_path / "block.stl", *box())
     assert_bad_input(run("correct", p, "-o", tmp_path / "x.stl", "--methods", "glue"), "glue")
