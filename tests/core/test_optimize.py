@@ -27,6 +27,21 @@ def _hausdorff(v0, f, v1, f1):
     return max(d1, d2)
 
 
+def _assert_valid_output(v0, f, res):
+    """Closed manifold (manifold3d), no self-intersections, valid, and within the summed
+    thickening amounts of the input (Hausdorff)."""
+    import manifold3d
+
+    v1, f1 = res.surface.vertices, res.surface.faces
+    m = manifold3d.Manifold(manifold3d.Mesh(vert_properties=v1.astype(np.float32),
+                                            tri_verts=f1.astype(np.uint32)))
+    assert m.status() == manifold3d.Error.NoError
+    assert len(surface.self_intersections(v1, f1)) == 0
+    surface.validate(v1, f1)
+    amount = sum(c["thickening_amount_mm"] for c in res.corrections)
+    assert _hausdorff(v0, f, v1, f1) <= amount + 1e-6
+
+
 def test_printable_block_comes_back_unchanged():
     block = examples.solid_block()
     res = optimize.correct(block, analysis.AnalysisOptions(orientations=1, grips=1,
@@ -41,8 +56,6 @@ def test_printable_block_comes_back_unchanged():
 
 @pytest.mark.slow
 def test_weak_figure_is_corrected_by_thickening_its_neck():
-    import manifold3d
-
     fig = examples.weak_figure(max_edge_mm=FIGURE_EDGE_MM)
     opts = analysis.AnalysisOptions(**OPTIONS)
     res = optimize.correct(fig, opts, max_iterations=4)
@@ -79,15 +92,8 @@ def test_weak_figure_is_corrected_by_thickening_its_neck():
     r0 = np.hypot(v0[in_neck, 1], v0[in_neck, 2] - zc)
     r1 = np.hypot(v1[:n0][in_neck, 1], v1[:n0][in_neck, 2] - zc)
     assert r1.mean() > 1.1 * r0.mean()
-    # still a closed manifold without self-intersections
-    m = manifold3d.Manifold(manifold3d.Mesh(vert_properties=v1.astype(np.float32),
-                                            tri_verts=f1.astype(np.uint32)))
-    assert m.status() == manifold3d.Error.NoError
-    assert len(surface.self_intersections(v1, f1)) == 0
-    surface.validate(v1, f1)
-    # Hausdorff distance to the input below the thickening amount (sum over the corrections)
-    amount = sum(c["thickening_amount_mm"] for c in res.corrections)
-    assert _hausdorff(v0, f, v1, f1) <= amount + 1e-6
+    # still a closed manifold without self-intersections, within the thickening amount
+    _assert_valid_output(v0, f, res)
     # Table 1 row, consistent with the analyses
     row = res.table_row()
     assert row["corrections"].endswith("t")
@@ -108,8 +114,6 @@ PLANE_OPTIONS = dict(material="ABS", orientations=2, grips=3)
 
 @pytest.mark.slow
 def test_scanned_plane_wing_is_corrected_by_thickening():
-    import manifold3d
-
     plane = shared_model("plane", PLANE_SIZE_MM)
     opts = analysis.AnalysisOptions(**PLANE_OPTIONS)
     res = optimize.correct(plane, opts, max_iterations=3)
@@ -125,7 +129,7 @@ def test_scanned_plane_wing_is_corrected_by_thickening():
     assert res.corrections and all(c["kind"] == "thicken" for c in res.corrections)
     assert all(c["overstress_after"] < c["overstress_before"] for c in res.corrections)
     v0, f = plane.vertices, plane.faces
-    v1, f1 = res.surface.vertices, res.surface.faces
+    v1 = res.surface.vertices
     n0 = len(v0)
     assert len(v1) >= n0
     # only the wing round the failing spot moved; everything else (fuselage, other wing, tail)
@@ -134,20 +138,14 @@ def test_scanned_plane_wing_is_corrected_by_thickening():
     assert 0 < np.count_nonzero(moved) <= sum(c["vertices_moved"] for c in res.corrections)
     assert np.all(np.linalg.norm(v0[moved > 0] - wing, axis=1) < 0.2 * PLANE_SIZE_MM)
     assert np.all(moved[np.linalg.norm(v0 - wing, axis=1) >= 0.2 * PLANE_SIZE_MM] == 0.0)
-    m = manifold3d.Manifold(manifold3d.Mesh(vert_properties=v1.astype(np.float32),
-                                            tri_verts=f1.astype(np.uint32)))
-    assert m.status() == manifold3d.Error.NoError
-    assert len(surface.self_intersections(v1, f1)) == 0
-    surface.validate(v1, f1)
-    amount = sum(c["thickening_amount_mm"] for c in res.corrections)
-    assert _hausdorff(v0, f, v1, f1) <= amount + 1e-6
+    _assert_valid_output(v0, f, res)
     row = res.table_row()
     assert row["corrections"].endswith("t")
     assert row["material_after_g"] > row["material_before_g"]
 
 
-@pytest.mark.parametrize("nu,factor,depth", [(0.3, 0.666, 0.637), (0.36, 0.638, 0.658)])
-def test_halfspace_factor_matches_the_uniform_disc_load_solution(nu, factor, depth):
+@pytest.mark.parametrize("nu,factor", [(0.3, 0.666), (0.36, 0.638)])
+def test_halfspace_factor_matches_the_uniform_disc_load_solution(nu, factor):
     # Johnson, Contact Mechanics §3.4: under a uniform pressure p on a disc of radius a the
     # largest shear stress, 0.33 p for ν = 0.3, is on the axis at z = 0.64 a (von Mises 2τ)
     assert optimize.halfspace_von_mises_factor(nu) == pytest.approx(factor, abs=1e-3)

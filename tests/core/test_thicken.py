@@ -242,6 +242,33 @@ def test_component_spine_follows_the_neck_axis():
     assert thicken.component_spine(sheet, np.ones(len(g), bool), 1.0) is None
 
 
+def _strip_axis(half_width_mm, radius_mm, scatter_mm=0.0, length_mm=20.0, seed=0):
+    """Medial points of a straight bar 20 mm long: 3 rows across ±half_width (the medial ridge
+    of a flat w × h cross-section has half-width (w − h)/2, radius h/2), 0.5 mm apart along it;
+    a round bar is half-width 0 (its tessellation scatters the points by ``scatter_mm``)."""
+    zs = np.arange(0.0, length_mm + 1e-9, 0.5)
+    xs = np.array([-half_width_mm, 0.0, half_width_mm])
+    pts = np.array([[x, 0.0, z] for z in zs for x in xs])
+    pts[:, :2] += np.random.default_rng(seed).normal(0.0, scatter_mm, (len(pts), 2))
+    idx = np.arange(len(pts)).reshape(len(zs), 3)
+    edges = np.vstack([np.column_stack([idx[:-1].ravel(), idx[1:].ravel()]),
+                       np.column_stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()])])
+    return AxisStub(pts, np.full(len(pts), radius_mm), edges, np.zeros(0, int),
+                    np.zeros(len(pts), bool))
+
+
+def test_a_flat_bar_is_not_a_tube_but_a_tessellated_round_one_is():
+    # the human's arm at 250 mm: about 12 × 8 mm, ridge half-width 2 mm, radius 4 mm; its tube
+    # map folded the wide sides (95 faces), so it must go to the per-vertex (sheet) field
+    flat = _strip_axis(2.0, 4.0)
+    assert thicken.component_spine(flat, np.ones(len(flat.points), bool), 9.0) is None
+    # a round bar's medial points on the axis, scattered by 3 % of the radius: a tube
+    rnd = _strip_axis(0.0, 2.0, scatter_mm=0.06)
+    spine = thicken.component_spine(rnd, np.ones(len(rnd.points), bool), 4.4)
+    assert spine is not None
+    assert np.abs(spine["points"][:, :2]).max() < 0.25 and np.allclose(spine["radius"], 2.0)
+
+
 def test_tube_thickening_grows_the_neck_into_its_junctions_and_stays_valid():
     import functools
 

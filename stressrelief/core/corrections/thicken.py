@@ -333,6 +333,11 @@ def _smoothstep(x):
     return x * x * (3.0 - 2.0 * x)
 
 
+#: a component is tube-like only if 90 % of its medial points lie within this fraction of their
+#: radius from its centre curve (see component_spine)
+FLAT_SPREAD = 0.3
+
+
 def component_spine(axis, component, t_t):
     """Smoothed centre curve of a tube-like component, or None (paper §4.2 thin components).
 
@@ -381,9 +386,12 @@ def component_spine(axis, component, t_t):
     si = np.linspace(0.0, s[-1], n)
     p = np.column_stack([np.interp(si, s, p[:, j]) for j in range(3)])
     r = np.interp(si, s, r)
-    # does the path explain the component? every medial point within its radius of it
+    # does the path explain the component? every medial point within its radius of it, and
+    # hugging it as a round cross-section's do (weak figure's neck: 90 % within 0.03 r); a flat
+    # one spreads them (the human's 12 × 8 mm arm: 0.61 r), and its tube map folds the wide sides
     dist, _ = _closest_on_polyline(pts, p)
-    if np.any(dist > np.maximum(rad, 0.25 * t_t)):
+    if (np.any(dist > np.maximum(rad, 0.25 * t_t))
+            or np.percentile(dist / np.maximum(rad, 1e-12), 90) > FLAT_SPREAD):
         return None
     return {"points": p, "radius": r}
 
