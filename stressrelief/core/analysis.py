@@ -189,9 +189,17 @@ def _qp_position(solution, e, q):
     return N[0] @ solution.nodes[solution.tets[e]]
 
 
+def critical_stresses(material, lambda_):
+    """(σc, σc across the layers) MPa: λ·S_m (paper §3.2.2) and λ·k_z·S_m, k_z ≤ 1 the
+    material's across-layer strength factor (1: no weaker direction)."""
+    k_z = min(float(getattr(material, "layer_factor", 1.0)), 1.0)
+    return lambda_ * material.yield_strength, lambda_ * k_z * material.yield_strength
+
+
 def evaluate_case(spec, solution, material, lambda_, build_dir):
     """CaseResult of one solved load case: paper §3.2.2 plus the layer criterion."""
     s_m = material.yield_strength
+    sc, sc_layer = critical_stresses(material, lambda_)
     vm = solution.von_mises_qp
     e, q = np.unravel_index(int(np.argmax(vm)), vm.shape)
     vmax = float(vm[e, q])
@@ -202,9 +210,9 @@ def evaluate_case(spec, solution, material, lambda_, build_dir):
         lt = layer_tension_qp(solution.stress_qp, build_dir)
         le, lq = np.unravel_index(int(np.argmax(lt)), lt.shape)
         lt_max, lt_loc = float(lt[le, lq]), _qp_position(solution, le, lq)
-    if vmax > lambda_ * s_m:
+    if vmax > sc:
         failed = "von_mises"
-    elif k_z < 1.0 and lt_max > lambda_ * k_z * s_m:
+    elif k_z < 1.0 and lt_max > sc_layer:
         failed = "layer_tension"
     return CaseResult(
         id=spec.id, kind=spec.kind, max_von_mises_mpa=vmax,
@@ -326,12 +334,11 @@ def analyze(surface, options=None, progress=None):
     timings["results"] = time.perf_counter() - t1
     timings["total"] = time.perf_counter() - t0
     report(progress, "results", 1.0)
-    s_m = material.yield_strength
-    k_z = float(getattr(material, "layer_factor", 1.0))
+    sc, sc_layer = critical_stresses(material, lam)
     return AnalysisResult(
         cases=cases, printable=all(c.failed_criterion is None for c in cases),
         max_von_mises_mpa=max(c.max_von_mises_mpa for c in cases),
-        critical_stress_mpa=lam * s_m, layer_critical_stress_mpa=lam * min(k_z, 1.0) * s_m,
+        critical_stress_mpa=sc, layer_critical_stress_mpa=sc_layer,
         tetmesh=tm, surface=surf, surface_von_mises_mpa=per_case.max(axis=0),
         surface_case_von_mises_mpa=per_case, material=material, options=options,
         orientations=orientations, grips=grips, volume_mm3=volume,

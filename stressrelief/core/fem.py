@@ -358,11 +358,11 @@ class Model:
         transposed = np.array([3 * j + i for i in range(3) for j in range(3)])
         p, q = self.tets[:, pairs[:, 0]], self.tets[:, pairs[:, 1]]
         uniq, inv = np.unique(np.minimum(p, q) * n + np.maximum(p, q), return_inverse=True)
+        swapped = p > q  # (M, 55): the global block is (q, p), this element's block transposed
         del p, q
         row, col = np.divmod(uniq, n)
-        blocks = solvers.NodeBlocks(row, col, np.zeros((len(uniq), 3, 3)), n)
         if self.backend == "cholmod":  # ordering (GIL released) overlaps the element matrices
-            self.node_order = solvers.start_node_order(blocks.graph())
+            self.node_order = solvers.start_node_order(solvers.node_graph(row, col, n))
         values = np.empty((9, M, 55))
         node_volume = np.zeros(n)
         done = 0
@@ -378,18 +378,17 @@ class Model:
                     wdet = det[:, None] * w
                 else:
                     kb, wdet = self._curved_stiffness(T, w, dN, lam, mu)
-                swap = (T[:, pairs[:, 0]] > T[:, pairs[:, 1]]).T  # block (q, p) = transposed
+                swap = swapped[e].T
                 for ij in range(9):
                     values[ij, e] = np.where(swap, kb[:, transposed[ij]], kb[:, ij]).T
                 node_volume += np.bincount(T.ravel(), weights=(wdet @ N).ravel(), minlength=n)
                 done += len(e)
                 report(progress, "assemble stiffness", done / M)
-        data = blocks.data.reshape(-1, 9)
+        data = np.empty((len(uniq), 9))
         for ij in range(9):
             data[:, ij] = np.bincount(inv, weights=values[ij].ravel(), minlength=len(uniq))
         del values, inv
-        blocks.symmetrize_diagonal()
-        return blocks, node_volume
+        return solvers.NodeBlocks(row, col, data, n), node_volume
 
     @staticmethod
     def _check_det(det):

@@ -17,8 +17,9 @@
 5. stop when every case is ≤ σc (passed), or when ``max_iterations`` corrections were applied,
    the added material would exceed ``max_added_volume_frac`` of the input volume, no candidate is
    left, or none lowers the stress (not passed; the message names the case still too weak and
-   by how much). A grip pressure case whose mean contact pressure under the finger is above σc
-   stops the loop before any proposal (:func:`contact_pressure_mpa`: no shape change helps).
+   by how much). A grip pressure case whose mean contact pressure p under the finger would
+   stress even an infinitely thick part above σc (0.64·p, :func:`contact_limited_cases`) stops
+   the loop before any proposal: no shape change helps.
 
 Evaluation cost: one tet mesh + ``eval_cases`` solves per candidate, plus one full analysis per
 iteration. Thickening proposes ``2^k − 1`` combinations of k ≤ ``max_components`` components.
@@ -66,8 +67,8 @@ def overstress_ratio(case, critical_stress_mpa, layer_critical_stress_mpa):
     can be fixed while its von Mises stress, already below σc, does not drop.
     """
     ratio = float(case.max_von_mises_mpa) / float(critical_stress_mpa)
-    lt = float(getattr(case, "max_layer_tension_mpa", 0.0) or 0.0)
-    if lt > 0.0 and layer_critical_stress_mpa:
+    lt = float(case.max_layer_tension_mpa or 0.0)  # 0 when the material has no weak direction
+    if lt > 0.0:
         ratio = max(ratio, lt / float(layer_critical_stress_mpa))
     return ratio
 
@@ -82,10 +83,10 @@ def contact_pressure_mpa(result, case):
     adds weight) and the patch is the fingertip's (radius r_f, paper §3.1). See
     :func:`contact_limited_cases` for when that pressure alone breaks the part.
     """
-    spec = getattr(case, "load", None)
-    if getattr(case, "kind", "") != "grip_pressure" or spec is None or len(spec.patch_faces) < 2:
+    spec = case.load
+    if case.kind != "grip_pressure" or spec is None or len(spec.patch_faces) < 2:
         return 0.0
-    from stressrelief.core import loads as loads_mod
+    from stressrelief.core import loads as loads_mod  # lazy, as this module's other imports
 
     tm = result.tetmesh
     tri = np.asarray(tm.boundary)[np.asarray(spec.patch_faces[1])][:, :3]
@@ -180,10 +181,8 @@ def evaluate_cases(surface, options, cases):
            for sp, sol in zip(specs, solutions)]
     per = analysis.nodal_to_points(tm, np.stack([s.von_mises_nodal for s in solutions]),
                                    surf.vertices)
-    lam, s_m = float(options.lambda_), float(material.yield_strength)
-    k_z = min(float(getattr(material, "layer_factor", 1.0)), 1.0)
-    ratio = max(overstress_ratio(c, lam * s_m, lam * k_z * s_m if k_z < 1.0 else None)
-                for c in res)
+    sc, sc_layer = analysis.critical_stresses(material, float(options.lambda_))
+    ratio = max(overstress_ratio(c, sc, sc_layer) for c in res)
     return CaseEvaluation(res, max(c.max_von_mises_mpa for c in res), per.max(axis=0),
                           len(tm.tets), ratio)
 
@@ -398,6 +397,10 @@ def correct(surface, options=None, methods=("thicken",), max_iterations=5,
                 break
             except InputError as exc:
                 best.info["rejected"] = f"re-analysis failed: {exc}"
+        if new_result is None and lowering:
+            message = (f"the {len(lowering)} candidate(s) that lower the stress could not be "
+                       "re-analysed (meshing failed); " + _still_weak_message(result))
+            break
         if new_result is None:
             lowest = min(e[4].max_overstress for e in evaluated)
             message = ("no correction lowers the stress (the best candidate changes "

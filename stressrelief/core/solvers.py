@@ -201,6 +201,20 @@ def _cholmod_c():
     return _CHOLMOD_C[0]
 
 
+def _index_dtype(n_nodes):
+    return np.int32 if 3 * n_nodes < 2 ** 31 - 1 else np.int64
+
+
+def node_graph(row, col, n_nodes):
+    """Symmetric node adjacency (CSR, unit values) of the upper node pairs (row <= col, sorted
+    by (row, col)) of a :class:`NodeBlocks` pattern: known before the values are."""
+    idx = _index_dtype(n_nodes)
+    indptr = np.searchsorted(row, np.arange(n_nodes + 1)).astype(idx)
+    G = sp.csr_matrix((np.ones(len(col)), np.asarray(col).astype(idx), indptr),
+                      shape=(n_nodes, n_nodes))
+    return (G + G.T).tocsr()
+
+
 class NodeBlocks:
     """A symmetric matrix with 3 dofs per node, kept as its upper 3×3 node-pair blocks.
 
@@ -212,15 +226,12 @@ class NodeBlocks:
 
     def __init__(self, row, col, data, n_nodes):
         self.row, self.col = np.asarray(row), np.asarray(col)
-        self.data = np.array(data, dtype=np.float64).reshape(-1, 3, 3)
-        self.symmetrize_diagonal()
-        self.n_nodes = int(n_nodes)
-        self._idx = np.int32 if 3 * self.n_nodes < 2 ** 31 - 1 else np.int64
-
-    def symmetrize_diagonal(self):
-        """Make the diagonal blocks exactly symmetric (their sums ran in different orders)."""
+        self.data = np.asarray(data, dtype=np.float64).reshape(-1, 3, 3)
+        # diagonal blocks exactly symmetric (their entries were summed in different orders)
         d = self.row == self.col
         self.data[d] = 0.5 * (self.data[d] + self.data[d].transpose(0, 2, 1))
+        self.n_nodes = int(n_nodes)
+        self._idx = _index_dtype(self.n_nodes)
 
     def _indptr(self, rows, n):
         return np.searchsorted(rows, np.arange(n + 1)).astype(self._idx)
@@ -275,10 +286,7 @@ class NodeBlocks:
 
     def graph(self):
         """Node adjacency (n × n CSR, symmetric pattern, unit values, diagonal included)."""
-        n = self.n_nodes
-        G = sp.csr_matrix((np.ones(len(self.col)), self.col.astype(self._idx),
-                           self._indptr(self.row, n)), shape=(n, n))
-        return (G + G.T).tocsr()
+        return node_graph(self.row, self.col, self.n_nodes)
 
     def lower_permuted(self, node_order):
         """Lower triangle (CSC, sorted) of the matrix restricted to the nodes ``node_order``
