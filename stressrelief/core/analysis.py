@@ -35,7 +35,9 @@ class AnalysisOptions:
     meshing default [--mesh-size]; scale: factor applied to the input coordinates [--scale];
     build_dir: print build direction for the layer criterion [--build-dir]; up: the model's
     upright direction (rest default, gravity when held); finger_radius_mm: r_f of paper eq. 1;
-    seed: every random choice. site_budget: first grip sites sampled (paper §3.1).
+    seed: every random choice. site_budget: about how many first grip sites are placed (paper
+    §3.1); grip_site_spacing_mm: their grid spacing instead (None: from site_budget and the area;
+    the correction loop fixes the input's, so its re-analyses keep the grips of unchanged parts).
     """
 
     material: object = "PLA"
@@ -49,6 +51,7 @@ class AnalysisOptions:
     finger_radius_mm: float = 8.0
     seed: int = 0
     site_budget: int = 2000
+    grip_site_spacing_mm: float = None
     tet_backend: str = "tetgen"
     solver_backend: str = None
 
@@ -293,7 +296,8 @@ def analyze(surface, options=None, progress=None):
     grips = loads_mod.find_grips(surf.vertices, surf.faces, material.density, material.mu_i,
                                  mu_rot, n=int(options.grips), up=up,
                                  finger_radius_mm=options.finger_radius_mm,
-                                 site_budget=options.site_budget, seed=options.seed)
+                                 site_budget=options.site_budget, seed=options.seed,
+                                 site_spacing_mm=options.grip_site_spacing_mm)
     if int(options.grips) > 0 and len(grips) < int(options.grips):
         warnings.append(f"found {len(grips)} of the {int(options.grips)} pinch grips asked for")
     if any(not g.in_model_range for g in grips):

@@ -410,6 +410,124 @@ class Grip:
         return float(np.linalg.norm(self.p2 - self.p1))
 
 
+# --------------------------------------------------------------------------------------------
+# grip sites placed by position (a local shape change leaves the other sites where they were)
+# --------------------------------------------------------------------------------------------
+
+SITES_PER_CELL_AREA = 0.85  # sites per h² of surface, measured 0.74-0.97 on five shapes
+SPACING_STEPS_PER_OCTAVE = 8  # the spacing is rounded to 2^(k/8) mm
+
+
+def _splitmix64(x):
+    """A 64-bit integer hash (splitmix64 finaliser) of uint64 arrays, wrapping arithmetic."""
+    with np.errstate(over="ignore"):  # the wrap-around is the hash
+        z = np.asarray(x, dtype=np.uint64) + np.uint64(0x9E3779B97F4A7C15)
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return z ^ (z >> np.uint64(31))
+
+
+def hash_uniform(keys, salt):
+    """Numbers in [0, 1) fixed by (integer key, salt): a seeded draw that depends on a position
+    key instead of a draw order. ``keys`` (N,) uint64, ``salt`` int or (M,) ints -> (N,) or (N,M).
+    """
+    keys = np.asarray(keys, dtype=np.uint64)
+    salt = np.asarray(salt, dtype=np.uint64)
+    z = _splitmix64(keys[:, None] ^ _splitmix64(np.atleast_1d(salt) + np.uint64(1))[None])
+    u = (z >> np.uint64(11)).astype(np.float64) * 2.0 ** -53
+    return u if salt.ndim else u[:, 0]
+
+
+def _pack_cells(cells):
+    c = (np.asarray(cells, dtype=np.int64) + (1 << 20)) & ((1 << 21) - 1)  # 21 bits per axis
+    return ((c[:, 0] << 42) | (c[:, 1] << 21) | c[:, 2]).astype(np.uint64)
+
+
+def cell_keys(points, spacing_mm):
+    """uint64 key of the grid cell (side ``spacing_mm``, corner at the origin) of each point.
+
+    Unique within ±2^20 cells per axis (±2 km at a 1 mm spacing).
+    """
+    return _pack_cells(np.floor(np.asarray(points, dtype=np.float64) / spacing_mm))
+
+
+def grip_site_spacing_mm(area_mm2, site_budget):
+    """Grid spacing h (mm) that spreads about ``site_budget`` sites over ``area_mm2``.
+
+    h² = area / (budget · SITES_PER_CELL_AREA), rounded to the ladder 2^(k/8) mm so that a
+    small change of the area (a local correction) keeps the same h, hence the same sites.
+    """
+    h = np.sqrt(float(area_mm2) / (max(int(site_budget), 1) * SITES_PER_CELL_AREA))
+    k = np.round(SPACING_STEPS_PER_OCTAVE * np.log2(h))
+    return float(2.0 ** (k / SPACING_STEPS_PER_OCTAVE))
+
+
+def grid_sites(vertices, faces, spacing_mm, seed=0, max_pairs=2_000_000):
+    """Surface points spread by position: at most one per cell of a jittered grid.
+
+    Each grid cell c (side h = ``spacing_mm``, fixed to the origin, not to the model) has a
+    point q_c drawn from a hash of (c, ``seed``). Its site is the orthogonal projection of q_c
+    onto the plane of a face that crosses c, kept when it falls inside both the face and c;
+    of several, the one nearest q_c. A site therefore depends only on the surface inside its
+    own cell: re-meshing or changing the shape elsewhere leaves it, its face normal and its
+    key exactly as they were (a face index or a draw order would change everywhere). The
+    density is about ``SITES_PER_CELL_AREA`` per h² of surface, with no preference for edges.
+    Returns (points (S,3) mm, face ids (S,), cell keys (S,) uint64), sorted by key.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    h = float(spacing_mm)
+    tri = v[f]
+    cr = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area2 = np.linalg.norm(cr, axis=1)
+    nrm = cr / np.where(area2 > 0, area2, 1.0)[:, None]
+    lo = np.floor(tri.min(axis=1) / h).astype(np.int64)
+    span = np.floor(tri.max(axis=1) / h).astype(np.int64) - lo + 1
+    count = np.where(area2 > 0, span.prod(axis=1), 0)
+    keys, dist, pts, fids = [], [], [], []
+    salt = np.array([3 * seed, 3 * seed + 1, 3 * seed + 2])
+    start = 0
+    csum = np.cumsum(count)
+    while start < len(f):  # loop over chunks of faces (bounded memory)
+        stop = int(np.searchsorted(csum, (csum[start - 1] if start else 0) + max_pairs,
+                                   side="right"))
+        stop = max(stop, start + 1)
+        sl = np.arange(start, min(stop, len(f)))
+        fi = np.repeat(sl, count[sl])
+        first = np.cumsum(count[sl]) - count[sl]
+        r = np.arange(len(fi)) - np.repeat(first, count[sl])   # rank of the cell in the bbox
+        sp = span[fi]
+        off = np.column_stack([r // (sp[:, 1] * sp[:, 2]), (r // sp[:, 2]) % sp[:, 1],
+                               r % sp[:, 2]])
+        cell = lo[fi] + off
+        key = _pack_cells(cell)
+        q = (cell + hash_uniform(key, salt)) * h
+        n = nrm[fi]
+        a = tri[fi, 0]
+        p = q - np.einsum("ij,ij->i", q - a, n)[:, None] * n
+        inside = np.all((p >= cell * h) & (p <= (cell + 1) * h), axis=1)
+        # barycentric test of the projection against the face (a point on a shared edge is in
+        # both faces: the lexsort below keeps the lower face id)
+        e0, e1 = tri[fi, 1] - a, tri[fi, 2] - a
+        w = p - a
+        d00, d01, d11 = (np.einsum("ij,ij->i", x, y) for x, y in ((e0, e0), (e0, e1), (e1, e1)))
+        d20, d21 = np.einsum("ij,ij->i", w, e0), np.einsum("ij,ij->i", w, e1)
+        den = d00 * d11 - d01 * d01
+        bu = (d11 * d20 - d01 * d21) / np.where(den > 0, den, 1.0)
+        bv = (d00 * d21 - d01 * d20) / np.where(den > 0, den, 1.0)
+        inside &= (bu >= 0) & (bv >= 0) & (bu + bv <= 1) & (den > 0)
+        keys.append(key[inside])
+        dist.append(np.abs(np.einsum("ij,ij->i", q - a, n))[inside])
+        pts.append(p[inside])
+        fids.append(fi[inside])
+        start = int(sl[-1]) + 1
+    keys, dist, pts, fids = (np.concatenate(x) for x in (keys, dist, pts, fids))
+    order = np.lexsort((fids, dist, keys))   # per cell the nearest projection (ties: lower id)
+    keys, pts, fids = keys[order], pts[order], fids[order]
+    first = np.r_[True, keys[1:] != keys[:-1]]
+    return pts[first], fids[first], keys[first]
+
+
 def _patch_normals(centroids, normals, areas, sites, site_normals, radius, tree=None):
     """Area-weighted mean outward normal (length ≤ 1) and area (mm²) of each finger patch.
 
@@ -430,17 +548,23 @@ def _patch_normals(centroids, normals, areas, sites, site_normals, radius, tree=
 
 
 def ambient_occlusion(caster, points, normals, n_rays=16, max_distance_mm=np.inf, seed=0,
-                      offset_mm=1e-3):
+                      offset_mm=1e-3, keys=None):
     """Fraction (0..1) of K cosine-weighted hemisphere rays from each point that escape.
 
     ``max_distance_mm``: occluders farther than this do not block a finger. One batch for all
-    points (paper §3.1: accessibility O_G(p) of eq. 1).
+    points (paper §3.1: accessibility O_G(p) of eq. 1). ``keys`` (P,) uint64: draw each point's
+    rays from a hash of its key and ``seed`` (e.g. its :func:`cell_keys`), so a point keeps its
+    rays when other points are added or removed; without keys, one seeded draw for the batch.
     """
     pts = np.asarray(points, dtype=np.float64)
     n = _unit(normals)
-    rng = np.random.default_rng(seed)
-    u1 = rng.random((len(pts), n_rays))
-    u2 = rng.random((len(pts), n_rays))
+    if keys is None:
+        rng = np.random.default_rng(seed)
+        u1 = rng.random((len(pts), n_rays))
+        u2 = rng.random((len(pts), n_rays))
+    else:  # the rays of a point depend on its key, not on its index in the batch
+        salt = 2 * (int(seed) * 1024 + np.arange(n_rays))
+        u1, u2 = hash_uniform(keys, salt), hash_uniform(keys, salt + 1)
     r, phi = np.sqrt(u1), 2 * np.pi * u2
     local = np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(np.maximum(1 - u1, 0))], -1)
     helper = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
@@ -464,11 +588,14 @@ def find_grips(vertices, faces, density_kg_m3, mu_i, mu_rot_mm, n=5, up=(0, 0, 1
                finger_radius_mm=8.0, site_budget=2000, ao_rays=12, ao_distance_mm=None,
                min_occlusion=0.25, min_patch_frac=0.1, max_width_mm=150.0, min_width_mm=0.5,
                max_contact_angle_deg=60.0, medial_points=None, min_force_n=0.5, seed=0,
-               caster=None):
+               caster=None, site_spacing_mm=None):
     """Choose ``n`` pinch grips (paper §3.1, eqs. 1-2).
 
-    1. First sites P1: face centres, at most ``site_budget`` of them drawn without replacement
-       with probability ∝ area (seeded), so sampling is uniform over the surface.
+    1. First sites P1: :func:`grid_sites`, one per cell of a jittered grid of spacing
+       ``site_spacing_mm`` (default :func:`grip_site_spacing_mm`: about ``site_budget`` sites),
+       so sampling is uniform over the surface and fixed by position: a local change of the
+       shape (a correction) or another tessellation keeps the sites, and their ambient
+       occlusion rays, everywhere else. The correction loop passes the input's spacing.
     2. Three axes per site: toward the centre of mass c_o; toward c_o moved along ``up`` to the
        site's height; toward the nearest interior medial point — ``medial_points`` (P,3) if given,
        else the midpoint of the inward ray along the finger patch's mean normal (a Voronoi-pole
@@ -504,17 +631,14 @@ def find_grips(vertices, faces, density_kg_m3, mu_i, mu_rot_mm, n=5, up=(0, 0, 1
     diag = float(np.linalg.norm(np.ptp(vertices, axis=0)))
     rf = float(finger_radius_mm)
     ao_distance_mm = 4.0 * rf if ao_distance_mm is None else ao_distance_mm
-    rng = np.random.default_rng(seed)
     caster = caster or RayCaster(vertices, faces)
     tree = cKDTree(cen)
-    valid = area > 0
-    n_sites = min(site_budget, int(valid.sum()))
-    prob = area / area.sum()
-    s_face = rng.choice(len(faces), size=n_sites, replace=False, p=prob)
-    s_pos = cen[s_face]
+    h = (grip_site_spacing_mm(area.sum(), site_budget) if site_spacing_mm is None
+         else float(site_spacing_mm))
+    s_pos, s_face, s_key = grid_sites(vertices, faces, h, seed=seed)
     s_nbar, s_parea = _patch_normals(cen, nrm, area, s_pos, nrm[s_face], rf, tree)
     ok1 = s_parea >= min_patch_frac * np.pi * rf ** 2
-    s_face, s_pos, s_nbar = s_face[ok1], s_pos[ok1], s_nbar[ok1]
+    s_face, s_pos, s_nbar, s_key = s_face[ok1], s_pos[ok1], s_nbar[ok1], s_key[ok1]
     # three grip axes per site
     to_com = com[None] - s_pos
     level = com[None] - ((com[None] - s_pos) @ up)[:, None] * up[None] - s_pos
@@ -556,9 +680,10 @@ def find_grips(vertices, faces, density_kg_m3, mu_i, mu_rot_mm, n=5, up=(0, 0, 1
     used1 = np.unique(g_site)
     o1 = np.zeros(len(s_pos))
     o1[used1] = ambient_occlusion(caster, s_pos[used1], nrm[s_face[used1]], ao_rays,
-                                  ao_distance_mm, seed=seed + 1, offset_mm=1e-4 * diag)
+                                  ao_distance_mm, seed=seed + 1, offset_mm=1e-4 * diag,
+                                  keys=s_key[used1])
     o2 = ambient_occlusion(caster, p2, nrm[f2], ao_rays, ao_distance_mm, seed=seed + 2,
-                           offset_mm=1e-4 * diag)
+                           offset_mm=1e-4 * diag, keys=cell_keys(p2, h))
     occ1 = o1[g_site]
     value = g_a1 * a2 * occ1 * o2
     value = np.where((occ1 >= min_occlusion) & (o2 >= min_occlusion), value, 0.0)
@@ -593,7 +718,8 @@ def find_grips(vertices, faces, density_kg_m3, mu_i, mu_rot_mm, n=5, up=(0, 0, 1
             in_model_range=bool(f_t[j] <= KINOSHITA_FT_MAX_N
                                 and abs(t_z[j]) <= KINOSHITA_TZ_MAX_NMM),
             face1=int(s_face[g_site[i]]), face2=int(f2[i]),
-            meta={"weight_n": weight_n, "candidates": int(len(value))}))
+            meta={"weight_n": weight_n, "candidates": int(len(value)),
+                  "site_spacing_mm": h, "sites": int(len(s_pos))}))
     return out
 
 

@@ -12,7 +12,8 @@
    γ = wψ(0.7·δe + 0.3·δv) (eq. 9);
 4. of the candidates that lower σ/σ_allowed of the failed criterion (von Mises or layer
    tension, :func:`overstress_ratio`), apply the lowest-γ one and re-analyse it fully (every
-   load case, grips and rest orientations re-derived from the new shape): the next state. A
+   load case, grips and rest orientations re-derived from the new shape, the grip sites on the
+   input's grid, so grips away from the change stay where they were): the next state. A
    candidate whose surface cannot be meshed is skipped;
 5. stop when every case is ≤ σc (passed), or when ``max_iterations`` corrections were applied,
    the added material would exceed ``max_added_volume_frac`` of the input volume, no candidate is
@@ -307,6 +308,14 @@ def correct(surface, options=None, methods=("thicken",), max_iterations=5,
     if float(options.scale) != 1.0:
         surface = Surface(np.asarray(surface.vertices) * float(options.scale), surface.faces)
         options = dataclasses.replace(options, scale=1.0)
+    if getattr(options, "grip_site_spacing_mm", None) is None:
+        # every re-analysis places its grip sites on the input's grid: a local correction then
+        # leaves the sites, hence the grips, of the parts it did not touch where they were
+        from stressrelief.core import loads as loads_mod
+
+        area = float(loads_mod.face_geometry(surface.vertices, surface.faces)[2].sum())
+        options = dataclasses.replace(options, grip_site_spacing_mm=loads_mod.grip_site_spacing_mm(
+            area, options.site_budget))
 
     run_analysis = analyze or analysis.analyze
 

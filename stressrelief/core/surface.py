@@ -1038,12 +1038,23 @@ def surface_deviation(original, simplified, mesh_size_mm, n_samples=6000, n_thic
             "thin_mm_p1_simplified": float(np.percentile(t_s[thin], 1)) if thin.any() else None}
 
 
+#: a surface with at most this many faces is analysed as it is: it meshes within the dofs
+#: budget unsimplified (the plane at 250 mm, 17,456 faces: 41.5k tets) and decimating it to
+#: triangles of the mesh size can put 6.8 mm triangles on a 3 mm wing, where TetGen then made
+#: 0.1° slivers and the peak stress of one load case swung 5.4-48.6 MPa between mesh sizes
+#: (10.85-10.92 MPa at four sizes on the full surface). Spot's 23,062 faces kept gave 338k dofs
+#: after 5 rounds, over the budget: above this count the surface is decimated as before
+KEEP_FACES = 20000
+
+
 def simplify_for_analysis(surface, mesh_size_mm, hausdorff_frac=0.1, thickness_tol=0.10,
-                          seed=0, progress=None, return_stats=False, accept=None):
+                          seed=0, progress=None, return_stats=False, accept=None,
+                          keep_faces=KEEP_FACES):
     """Decimate ``surface`` to an analysis budget without erasing thin features.
 
     Budget: triangles of edge ≈ mesh size, i.e. faces ≈ 2.3 × area / mesh_size² (at least 500).
-    If the input has at most 1.5× that many faces it is returned unchanged. Otherwise quadric
+    If the input has at most 1.5× that many faces, or at most ``keep_faces``, it is returned
+    unchanged. Otherwise quadric
     decimation (fast_simplification) at the budget's reduction is accepted only if
     (1) the two-sided Hausdorff distance (:func:`surface_deviation`) ≤ ``hausdorff_frac`` ×
     mesh size; (2) the local thickness (:func:`ball_thickness`, inside-ball diameter) at the thin
@@ -1063,7 +1074,7 @@ def simplify_for_analysis(surface, mesh_size_mm, hausdorff_frac=0.1, thickness_t
     target = int(max(500, 2.3 * surface.area_mm2 / h**2))
     stats = {"faces_in": len(surface.faces), "target_faces": target, "reduction": 0.0,
              "faces_out": len(surface.faces), "tries": 0}
-    if len(surface.faces) <= 1.5 * target:
+    if len(surface.faces) <= max(1.5 * target, keep_faces or 0):
         return (surface, stats) if return_stats else surface
     hi = 1.0 - target / len(surface.faces)
     lo = 0.0

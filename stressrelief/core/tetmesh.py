@@ -444,7 +444,9 @@ def tetrahedralize(surface, mesh_size_mm=None, backend="tetgen", progress=None, 
     so measuring is the reliable way; fTetWild gets the first guess only (a second fTetWild
     run costs more than it saves).
     If the surface is much finer than the mesh size (``simplify``), the analysis surface is
-    :func:`surface.simplify_for_analysis` of it (bounded Hausdorff and thickness change).
+    :func:`surface.simplify_for_analysis` of it (bounded Hausdorff and thickness change), except
+    for a surface of at most ``surface.KEEP_FACES`` faces that is not CAD-like
+    (:func:`coplanar_edge_fraction`), which is meshed as it is.
     ``backend``: "tetgen" (quality switches ``pq1.5/12``, max volume h³/(6√2), the variant
     chosen by :func:`_tetgen_cascade`) or "ftetwild" (bounded effort, in a child process, see
     :func:`surface.ftetwild_tets`).
@@ -468,6 +470,11 @@ def tetrahedralize(surface, mesh_size_mm=None, backend="tetgen", progress=None, 
     # extent
     cap = max(0.25 * float(np.ptp(surface.vertices, axis=0).min()), mesh_size_mm)
     first, keep_surface = mesh_size_mm, preserve_surface
+    # a scan-like surface of few faces is meshed as it is (surface.KEEP_FACES); a CAD-like one
+    # (flat faces made of sliver fans) is still simplified: kept, its slivers go into the tets
+    # (the weak figure: Y, and a corrected neck whose next thickening stopped at 165 vertices)
+    keep_faces = (0 if coplanar_edge_fraction(surface) >= COPLANAR_EDGE_FRACTION
+                  else surface_mod.KEEP_FACES)
     simplified = None  # (size, analysis surface): valid for this size and every larger one
     sizes, counts, best = [], [], None
     for _ in range(MAX_SIZING_ROUNDS if auto else 1):
@@ -481,7 +488,7 @@ def tetrahedralize(surface, mesh_size_mm=None, backend="tetgen", progress=None, 
             report(progress, "simplify", 0.0)
             analysis = surface_mod.simplify_for_analysis(
                 surface, mesh_size_mm, progress=progress,
-                accept=_tetgen_accepts if backend == "tetgen" else None)
+                accept=_tetgen_accepts if backend == "tetgen" else None, keep_faces=keep_faces)
             simplified = (mesh_size_mm, analysis)
         t2 = time.perf_counter()
         timings["simplify"] += t2 - t1

@@ -187,3 +187,80 @@ def test_grip_pressure_tractions_sum_to_the_grip_force():
     np.testing.assert_allclose((area[:, None] * t).sum(axis=0), force, rtol=1e-12)
     # eq. 5: every face is loaded by the same traction here (flat patch, same normal)
     np.testing.assert_allclose(t, t[:1].repeat(len(t), 0), rtol=1e-12)
+
+
+# ---------------------------------------------------------------- grip sites placed by position
+
+def test_grid_sites_are_uniform_and_independent_of_the_tessellation():
+    s = _box((40.0, 30.0, 20.0))  # 12 faces: face sampling could give at most 12 sites
+    h = 2.0
+    p, fid, key = loads.grid_sites(s.vertices, s.faces, h)
+    cen, nrm, area = loads.face_geometry(s.vertices, s.faces)
+    # every site lies on its face's plane, inside its own cell, one site per cell
+    np.testing.assert_allclose(np.einsum("ij,ij->i", p - s.vertices[s.faces[fid, 0]], nrm[fid]),
+                               0.0, atol=1e-9)
+    np.testing.assert_array_equal(loads.cell_keys(p, h), key)
+    assert len(np.unique(key)) == len(key)
+    # density: sites per h² of surface near SITES_PER_CELL_AREA, and the same on every side
+    # (no preference for edges or for large faces)
+    density = len(p) * h * h / area.sum()
+    assert density == pytest.approx(loads.SITES_PER_CELL_AREA, rel=0.2)
+    side = np.argmax(np.abs(nrm[fid]), axis=1)
+    per_side = np.bincount(side, minlength=3) * h * h / np.array([1200.0, 1600.0, 2400.0])
+    np.testing.assert_allclose(per_side, density, rtol=0.15)
+    # the same surface tessellated 16x finer gives the same sites, bit for bit in position
+    import trimesh
+
+    v4, f4 = trimesh.remesh.subdivide(*trimesh.remesh.subdivide(s.vertices, s.faces))
+    p4, _, key4 = loads.grid_sites(v4, f4, h)
+    np.testing.assert_array_equal(key4, key)
+    np.testing.assert_allclose(p4, p, atol=1e-12)
+
+
+def test_hash_uniform_is_fixed_by_key_and_salt():
+    keys = loads.cell_keys(np.random.default_rng(1).uniform(-50, 50, (20000, 3)), 0.5)
+    u = loads.hash_uniform(keys, np.arange(4))
+    assert u.shape == (20000, 4) and u.min() >= 0.0 and u.max() < 1.0
+    np.testing.assert_allclose(u.mean(axis=0), 0.5, atol=0.01)
+    np.testing.assert_allclose(u.var(axis=0), 1 / 12, rtol=0.03)
+    assert abs(np.corrcoef(u[:, 0], u[:, 1])[0, 1]) < 0.03   # salts are independent
+    # the number of a key does not depend on the batch it is in
+    np.testing.assert_array_equal(loads.hash_uniform(keys[::-1][:100], 2),
+                                  u[::-1][:100, 2])
+
+
+def test_grips_away_from_a_local_change_stay_where_they_were():
+    """A correction subdivides and moves the bar of a dumbbell: grips on the balls keep their
+    exact contact points (sites and occlusion rays are fixed by position, not by face index)."""
+    import trimesh
+
+    s = examples.dumbbell(ball_radius_mm=15.0, bar_radius_mm=5.0, bar_length_mm=40.0)
+    density, mu_i, mu_rot = 1240.0, 0.5, 2.0
+    h = loads.grip_site_spacing_mm(loads.face_geometry(s.vertices, s.faces)[2].sum(), 2000)
+    g0 = loads.find_grips(s.vertices, s.faces, density, mu_i, mu_rot, n=4, site_spacing_mm=h)
+    cen = loads.face_geometry(s.vertices, s.faces)[0]
+    bar = np.flatnonzero(np.abs(cen[:, 0]) < 18.0)
+    v, f = trimesh.remesh.subdivide(s.vertices, s.faces, face_index=bar)
+    # thicken the bar by 0.3 mm, symmetric in x, y and z: the centre of mass does not move
+    r = np.linalg.norm(v[:, 1:], axis=1)
+    moved = (np.abs(v[:, 0]) < 17.0) & (r < 5.5)
+    v = v.copy()
+    v[moved, 1:] *= ((r[moved] + 0.3) / r[moved])[:, None]
+    assert len(f) > len(s.faces)
+    g1 = loads.find_grips(v, f, density, mu_i, mu_rot, n=4, site_spacing_mm=h)
+    assert [g.kind for g in g1] == [g.kind for g in g0]
+    for a, b in zip(g0, g1):
+        assert max(abs(_ball_of(a.p1, 35.0, 15.0)), abs(_ball_of(a.p2, 35.0, 15.0))) == 1
+        np.testing.assert_allclose(b.p1, a.p1, atol=1e-9)
+        np.testing.assert_allclose(b.p2, a.p2, atol=1e-6)
+        assert b.occlusion == pytest.approx(a.occlusion, abs=1e-12)
+    # the weight grew, and with it the grip force
+    assert g1[0].meta["weight_n"] > g0[0].meta["weight_n"]
+
+
+def test_grip_site_spacing_is_kept_by_a_small_change_of_area():
+    h = loads.grip_site_spacing_mm(30000.0, 2000)
+    assert h * h * 2000 * loads.SITES_PER_CELL_AREA == pytest.approx(30000.0, rel=0.1)
+    assert loads.grip_site_spacing_mm(30000.0 * 1.03, 2000) == h
+    assert np.log2(h) * loads.SPACING_STEPS_PER_OCTAVE == pytest.approx(
+        round(np.log2(h) * loads.SPACING_STEPS_PER_OCTAVE), abs=1e-9)

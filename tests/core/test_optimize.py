@@ -1,6 +1,6 @@
 # SPDX-License-Identifier: LGPL-2.1-or-later
-"""The correction loop (paper §4): a weak figure and a scanned plane's wing are corrected, a
-printable block is untouched."""
+"""The correction loop (paper §4): a weak figure, a scanned plane's wing and a scanned human's
+limbs are corrected, a printable block is untouched."""
 
 import numpy as np
 import pytest
@@ -106,8 +106,8 @@ def test_weak_figure_is_corrected_by_thickening_its_neck():
 
 
 #: the plane scaled to 250 mm in ABS: its third pinch grip holds the left wing near the tip
-#: (fingers 3 mm apart across the wing) and the plane's weight bends the wing there across
-#: the layers (layer tension 4.5 MPa > λ·k_z·S_m = 4.29 MPa, von Mises only 3 MPa)
+#: (fingers 2.6 mm apart across the wing) and the plane's weight bends the wing next to the
+#: finger: von Mises 10.9 MPa > σc 7.8 MPa, the same within 1 % on meshes of 41k-101k tets
 PLANE_SIZE_MM = 250.0
 PLANE_OPTIONS = dict(material="ABS", orientations=2, grips=3)
 
@@ -118,8 +118,9 @@ def test_scanned_plane_wing_is_corrected_by_thickening():
     opts = analysis.AnalysisOptions(**PLANE_OPTIONS)
     res = optimize.correct(plane, opts, max_iterations=3)
     bad = [c for c in res.before.cases if c.failed_criterion is not None]
-    assert bad and bad[0].kind == "grip_gravity" and bad[0].failed_criterion == "layer_tension"
-    wing = np.asarray(bad[0].layer_tension_location_mm)
+    assert bad and bad[0].kind == "grip_gravity" and bad[0].failed_criterion == "von_mises"
+    assert bad[0].max_von_mises_mpa > 1.3 * res.before.critical_stress_mpa
+    wing = np.asarray(bad[0].location_mm)
     assert abs(wing[1]) > 0.25 * PLANE_SIZE_MM  # out on a wing, not at the fuselage
     assert res.passed, res.message
     after = res.after
@@ -178,3 +179,36 @@ def test_contact_limited_case_stops_the_loop_with_its_reason():
     out = optimize.correct(block, opts, analyze=lambda s, o: low)
     assert not out.passed and out.corrections == [] and out.surface is block
     assert "no correction can help" in out.message and press.id in out.message
+
+
+#: the scanned human at 250 mm in ABS with the default loads (3 rest orientations, 5 grips):
+#: hung from a hand or a foot by a pinch, the 2.25 N figure bends that limb next to the finger
+#: (10.9 MPa von Mises > σc 7.8 MPa; a third grip case fails on layer tension)
+HUMAN_SIZE_MM = 250.0
+
+
+@pytest.mark.slow
+def test_scanned_human_limbs_are_corrected_by_thickening():
+    human = shared_model("human", HUMAN_SIZE_MM)
+    res = optimize.correct(human, analysis.AnalysisOptions(material="ABS"), max_iterations=5)
+    bad = [c for c in res.before.cases if c.failed_criterion is not None]
+    assert len(bad) >= 2 and all(c.kind == "grip_gravity" for c in bad)
+    assert res.before.max_von_mises_mpa > 1.3 * res.before.critical_stress_mpa
+    # every re-analysis placed its grip sites on the input's grid (optimize.correct), and the
+    # corrected model passes all of its own load cases, grips re-derived on the new shape
+    assert res.passed, res.message
+    after = res.after
+    assert all(c.failed_criterion is None and c.max_von_mises_mpa <= after.critical_stress_mpa
+               and c.max_layer_tension_mpa <= after.layer_critical_stress_mpa
+               for c in after.cases)
+    assert res.corrections and all(c["kind"] == "thicken" for c in res.corrections)
+    assert all(c["overstress_after"] < c["overstress_before"] for c in res.corrections)
+    # local: most of the figure did not move, and what moved is what the corrections moved
+    v0, f = human.vertices, human.faces
+    moved = np.linalg.norm(res.surface.vertices[:len(v0)] - v0, axis=1)
+    assert 0 < np.count_nonzero(moved) <= sum(c["vertices_moved"] for c in res.corrections)
+    assert np.count_nonzero(moved) < 0.2 * len(v0)
+    _assert_valid_output(v0, f, res)
+    row = res.table_row()
+    assert row["corrections"].endswith("t")
+    assert 1.0 < row["material_after_g"] / row["material_before_g"] < 1.05

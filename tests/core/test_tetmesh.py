@@ -145,7 +145,9 @@ def test_sizing_rounds_correct_a_wrong_first_guess(monkeypatch, tets_per_maxvol)
     tm = tetmesh.tetrahedralize(surf)
     lo, hi = tetmesh.DOFS_BUDGET
     assert lo <= tm.summary()["dofs"] <= hi
-    assert 2 <= tm.timings_s["sizing_rounds"] <= 3
+    # 4 rounds when the guess is too coarse: the sphere's 1,280 faces are kept (surface.
+    # KEEP_FACES), so at coarse sizes the count follows the surface more than the size
+    assert 2 <= tm.timings_s["sizing_rounds"] <= 4
     assert (tm.mesh_size_mm < h0) == (tets_per_maxvol > 5.3)
     # a given size is used as it is, in one round
     fixed = tetmesh.tetrahedralize(surf, mesh_size_mm=h0)
@@ -235,12 +237,16 @@ def test_bunny_default_mesh_in_budget_and_y_first():
 
 
 def test_plane_thin_wings_land_in_budget():
-    # the plane's thin wings make TetGen's count ignore the size (580k dofs at 2.3 mm, 600k
-    # at 4.6 mm with M): the sizing switches to Y and sizes again
-    tm = tetmesh.tetrahedralize(_model("plane"))
+    # the plane (17,456 faces) is meshed as it is (surface.KEEP_FACES): in the budget in one or
+    # two rounds, without the slivers its decimated surface gave (min dihedral 0.1°; the
+    # decimated wings also made TetGen's count ignore the size and needed Y and 3+ rounds)
+    plane = _model("plane")
+    tm = tetmesh.tetrahedralize(plane)
     lo, hi = tetmesh.DOFS_BUDGET
-    assert lo <= tm.summary()["dofs"] <= hi
-    assert "Y" in tm.switches and tm.timings_s["sizing_rounds"] >= 3
+    summary = tm.summary()
+    assert lo <= summary["dofs"] <= hi
+    assert tm.timings_s["sizing_rounds"] <= 2 and len(tm.surface.faces) == len(plane.faces)
+    assert summary["min_dihedral_deg"] > 1.0
     assert tm.volume_mm3() == pytest.approx(tm.surface.volume_mm3, rel=1e-6)
 
 

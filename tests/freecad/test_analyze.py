@@ -61,8 +61,10 @@ class TestAnalyzeMacro(unittest.TestCase):
         self.assertEqual(len(results), 1)
         res = results[0]
         self.assertEqual(len(res.vonMises), res.Mesh.FemMesh.NodeCount)
-        # nodal (extrapolated, averaged) stresses of the worst case: at most its point maximum
-        self.assertLessEqual(max(res.vonMises), self.group.MaxVonMisesMPa * (1 + 1e-9))
+        # nodal stresses of the worst case, of the order of its Gauss-point maximum: extrapolated
+        # from the Gauss points to the corners (which can overshoot them: 0.113 against 0.105
+        # MPa here) and averaged between elements
+        self.assertLessEqual(max(res.vonMises), 1.5 * self.group.MaxVonMisesMPa)
         self.assertGreater(max(res.vonMises), 0.5 * self.group.MaxVonMisesMPa)
         self.assertTrue(res.Label.endswith(self.group.WorstCase), res.Label)
         # input unchanged
