@@ -42,6 +42,18 @@ def _assert_valid_output(v0, f, res):
     assert _hausdorff(v0, f, v1, f1) <= amount + 1e-6
 
 
+def _assert_passed_by_thickening(res):
+    """Every load case of the corrected model is below both limits (von Mises and layer
+    tension), and each applied correction is a thickening that lowered σ/σ_allowed."""
+    assert res.passed, res.message
+    after = res.after
+    assert all(c.failed_criterion is None and c.max_von_mises_mpa <= after.critical_stress_mpa
+               and c.max_layer_tension_mpa <= after.layer_critical_stress_mpa
+               for c in after.cases)
+    assert res.corrections and all(c["kind"] == "thicken" for c in res.corrections)
+    assert all(c["overstress_after"] < c["overstress_before"] for c in res.corrections)
+
+
 def test_printable_block_comes_back_unchanged():
     block = examples.solid_block()
     res = optimize.correct(block, analysis.AnalysisOptions(orientations=1, grips=1,
@@ -122,13 +134,7 @@ def test_scanned_plane_wing_is_corrected_by_thickening():
     assert bad[0].max_von_mises_mpa > 1.3 * res.before.critical_stress_mpa
     wing = np.asarray(bad[0].location_mm)
     assert abs(wing[1]) > 0.25 * PLANE_SIZE_MM  # out on a wing, not at the fuselage
-    assert res.passed, res.message
-    after = res.after
-    assert all(c.failed_criterion is None and c.max_von_mises_mpa <= after.critical_stress_mpa
-               and c.max_layer_tension_mpa <= after.layer_critical_stress_mpa
-               for c in after.cases)
-    assert res.corrections and all(c["kind"] == "thicken" for c in res.corrections)
-    assert all(c["overstress_after"] < c["overstress_before"] for c in res.corrections)
+    _assert_passed_by_thickening(res)
     v0, f = plane.vertices, plane.faces
     v1 = res.surface.vertices
     n0 = len(v0)
@@ -196,13 +202,7 @@ def test_scanned_human_limbs_are_corrected_by_thickening():
     assert res.before.max_von_mises_mpa > 1.3 * res.before.critical_stress_mpa
     # every re-analysis placed its grip sites on the input's grid (optimize.correct), and the
     # corrected model passes all of its own load cases, grips re-derived on the new shape
-    assert res.passed, res.message
-    after = res.after
-    assert all(c.failed_criterion is None and c.max_von_mises_mpa <= after.critical_stress_mpa
-               and c.max_layer_tension_mpa <= after.layer_critical_stress_mpa
-               for c in after.cases)
-    assert res.corrections and all(c["kind"] == "thicken" for c in res.corrections)
-    assert all(c["overstress_after"] < c["overstress_before"] for c in res.corrections)
+    _assert_passed_by_thickening(res)
     # local: most of the figure did not move, and what moved is what the corrections moved
     v0, f = human.vertices, human.faces
     moved = np.linalg.norm(res.surface.vertices[:len(v0)] - v0, axis=1)
