@@ -414,7 +414,9 @@ class Grip:
 # grip sites placed by position (a local shape change leaves the other sites where they were)
 # --------------------------------------------------------------------------------------------
 
-SITES_PER_CELL_AREA = 0.85  # sites per h² of surface, measured 0.74-0.97 on five shapes
+#: sites per h² of surface, measured 0.74-0.97 on four shapes (sphere, box, dumbbell, human) at
+#: h = 2 and 4 mm
+SITES_PER_CELL_AREA = 0.85
 SPACING_STEPS_PER_OCTAVE = 8  # the spacing is rounded to 2^(k/8) mm
 
 

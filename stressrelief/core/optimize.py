@@ -313,9 +313,8 @@ def correct(surface, options=None, methods=("thicken",), max_iterations=5,
         # leaves the sites, hence the grips, of the parts it did not touch where they were
         from stressrelief.core import loads as loads_mod
 
-        area = float(loads_mod.face_geometry(surface.vertices, surface.faces)[2].sum())
         options = dataclasses.replace(options, grip_site_spacing_mm=loads_mod.grip_site_spacing_mm(
-            area, options.site_budget))
+            surface.area_mm2, options.site_budget))
 
     run_analysis = analyze or analysis.analyze
 

@@ -1038,7 +1038,8 @@ def surface_deviation(original, simplified, mesh_size_mm, n_samples=6000, n_thic
             "thin_mm_p1_simplified": float(np.percentile(t_s[thin], 1)) if thin.any() else None}
 
 
-#: a surface with at most this many faces is analysed as it is: it meshes within the dofs
+#: a scan-like surface with at most this many faces is analysed as it is (CAD-like ones are still
+#: simplified, see tetmesh.tetrahedralize): it meshes within the dofs
 #: budget unsimplified (the plane at 250 mm, 17,456 faces: 41.5k tets) and decimating it to
 #: triangles of the mesh size can put 6.8 mm triangles on a 3 mm wing, where TetGen then made
 #: 0.1° slivers and the peak stress of one load case swung 5.4-48.6 MPa between mesh sizes
