@@ -293,9 +293,10 @@ def _tet_volume(n, t):
 
 
 def test_ftetwild_child_gives_the_in_process_result():
-    # fTetWild is not bit-reproducible even in one process (measured: 1724-1837 tets in four
-    # in-process runs of this sphere), so the child is compared by what the runs share: the
-    # same call (_ftetwild_call), the envelope volume and the size of the mesh
+    # fTetWild is not bit-reproducible even in one process (measured: 1521-2064 tets in 14
+    # runs of this sphere, in and out of process; a 15 % bound failed once at 2064 / 1665), so
+    # the child is compared by what the runs share: the same call (_ftetwild_call), the
+    # envelope volume and the size of the mesh
     surf = _sphere(2)
     n1, t1 = surface.ftetwild_tets(surf.vertices, surf.faces, edge_length_mm=6.0,
                                    in_process=True)
@@ -307,7 +308,7 @@ def test_ftetwild_child_gives_the_in_process_result():
         assert np.all(surface._orient3(p[:, 0], p[:, 1], p[:, 2], p[:, 3]) > 0)
         assert _tet_volume(n, t) == pytest.approx(surf.volume_mm3, rel=1e-2)
     assert _tet_volume(n2, t2) == pytest.approx(_tet_volume(n1, t1), rel=5e-3)
-    assert 0.85 < len(t2) / len(t1) < 1.15
+    assert 0.7 < len(t2) / len(t1) < 1.4
     assert calls[0] == 0.0 and calls[-1] == 1.0
 
 
