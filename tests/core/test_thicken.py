@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from stressrelief.core.corrections import base, thicken, validity
+from stressrelief.core.corrections import base, deform, thicken, validity
 
 R_BLOCK, R_NECK = 8.0, 2.0
 Z_NECK = (10.0, 30.0)   # neck between z = 10 and z = 30 mm
@@ -180,7 +180,7 @@ def test_validity_check_rejects_intersection_and_flip():
     # the stepping refuses that move: the vertex stops where the mesh is still valid
     target = np.zeros_like(v)
     target[i] = v2[i] - v[i]
-    disp, info = thicken.displace_safely(v, f, target)
+    disp, info = deform.displace_safely(v, f, target)
     assert info["vertices_stopped"] == 1
     assert not validity.invalid_faces(v + disp, f, ref, moved).any()
     assert np.all(disp[np.arange(len(v)) != i] == 0)
@@ -282,10 +282,10 @@ def test_tube_thickening_grows_the_neck_into_its_junctions_and_stays_valid():
     ax, comp = _neck_component(v, t_t)
     spine = thicken.component_spine(ax, comp, t_t)
     fld = functools.partial(thicken.tube_field, spine=spine, t_t=t_t, with_direction=True)
-    v2, f2, target = thicken.refine_for_field(v, f, fld, min_edge_mm=0.25 * amount)
+    v2, f2, target = deform.refine_for_field(v, f, fld, min_edge_mm=0.25 * amount)
     assert np.array_equal(v2[:len(v)], v)           # original vertices keep their indices
-    target = thicken.keep_flat_faces_flat(v2, f2, target)
-    disp, info = thicken.displace_safely(v2, f2, target)
+    target = deform.keep_flat_faces_flat(v2, f2, target)
+    disp, info = deform.displace_safely(v2, f2, target)
     assert info["vertices_stopped"] == 0 and info["fraction_applied_min"] == 1.0
     v3 = v2 + disp
     rho0, rho1 = np.hypot(v2[:, 0], v2[:, 1]), np.hypot(v3[:, 0], v3[:, 1])
@@ -327,7 +327,7 @@ def test_flip_coplanar_edges_makes_a_flat_fan_delaunay_and_keeps_the_shape():
     v = np.column_stack([ring, np.zeros(len(ring))])
     f = np.array([[0, i, i + 1] for i in range(1, len(v) - 1)])
     assert np.all(validity.face_normals(v, f)[:, 2] > 0)
-    f2 = thicken.flip_coplanar_edges(v, f)
+    f2 = deform.flip_coplanar_edges(v, f)
     n1 = validity.face_normals(v, f2)
     assert np.all(n1[:, 2] > 0)                       # orientation kept, nothing flipped over
     assert np.linalg.norm(n1, axis=1).sum() == pytest.approx(2.0)  # same area (2·1 mm²)
@@ -346,7 +346,7 @@ def test_flip_coplanar_edges_makes_a_flat_fan_delaunay_and_keeps_the_shape():
     # faces that are not coplanar are never flipped (that would change the shape)
     tent = np.array([[0, 0, 0], [1, 0, 0], [0.5, 1, 0.5], [0.5, -1, 0.5]], dtype=float)
     ft = np.array([[0, 1, 2], [1, 0, 3]])
-    assert np.array_equal(thicken.flip_coplanar_edges(tent, ft), ft)
+    assert np.array_equal(deform.flip_coplanar_edges(tent, ft), ft)
 
 
 def test_intersection_with_a_long_face_is_found():

@@ -19,8 +19,8 @@ wall grows by (t_t − 2r)/2, detail rides along, the faces the tube meets (a ne
 where a thickened neck's stress concentrates) are pushed aside in their own plane, and the map is
 one-to-one by construction. The surface round the component is first refined (midpoint splits
 and Delaunay flips between coplanar faces, which leave the shape exactly as it was:
-:func:`refine_for_field`, :func:`flip_coplanar_edges`) so that straight triangles can follow
-the map, and flat faces stay exactly flat (:func:`keep_flat_faces_flat`).
+``deform.refine_for_field``, ``deform.flip_coplanar_edges``) so that straight triangles can follow
+the map, and flat faces stay exactly flat (``deform.keep_flat_faces_flat``).
 
 Other components (sheets), per vertex: a region vertex v with thickness t_v = 2·|x_v − m_v|
 below t_t moves away from its medial point m_v by d_v = (t_t − t_v)/2. Deliberate deviations, so
@@ -39,15 +39,9 @@ that surface
   a move thickens, and region vertices on a face parallel to the direction (the floor around the
   foot of a neck) would otherwise just slide into their neighbours; those vertices instead make
   room for the thickened wall by relaxing in their own tangent plane (``slide_iterations``).
-Validity is *checked*, not assumed: the displacement is applied in ``n_steps`` increments, and
-after each increment every face touching a vertex moved in it is tested
-(``validity.invalid_faces``: no degenerate or flipped face, no fold, no intersection with any
-other face of the mesh). Vertices
-of failing faces fall back to their last valid position and retry with half the step; after
-``max_halvings`` they stop where they are. Since the input surface is valid and every accepted
-state passes the checks against the whole mesh, the output is a closed, outward-oriented,
-self-intersection-free manifold (with the input's connectivity, or its refinement). Vertices
-outside the region never move (their displacement is exactly 0).
+Validity is *checked*, not assumed: the refinement, flips and checked displacement are the
+general mesh deformation of :mod:`stressrelief.core.corrections.deform`. Vertices outside the
+region never move (their displacement is exactly 0).
 
 Evaluation: effectiveness δe (eq. 12) and visual impact δv (eq. 13), see :func:`effectiveness`
 and :func:`visual_impact`.
@@ -61,7 +55,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
-from stressrelief.core.corrections import validity
+from stressrelief.core.corrections import deform
 from stressrelief.core.corrections.base import (
     Candidate,
     Correction,
@@ -118,36 +112,7 @@ def visual_impact(r_o, r_c, r_c_prime, w_rc=W_RC, w_rc_prime=W_RC_PRIME):
     return float(np.mean(w_rc * r_c / np.maximum(r_o, 1.0) + w_rc_prime * grow))
 
 
-# ---------------------------------------------------------------- mesh helpers
-
-def vertex_adjacency(faces, n_vertices):
-    """Symmetric (V,V) sparse 0/1 adjacency of the mesh edges."""
-    f = np.asarray(faces, dtype=np.int64)
-    i = f[:, [0, 1, 2, 1, 2, 0]].ravel()
-    j = f[:, [1, 2, 0, 0, 1, 2]].ravel()
-    a = sp.coo_matrix((np.ones(len(i)), (i, j)), shape=(n_vertices, n_vertices)).tocsr()
-    a.data[:] = 1.0
-    return a
-
-
-def _mean_operator(adjacency, mask):
-    """Row-stochastic operator: mean of each masked vertex and its masked 1-ring (identity else)."""
-    n = adjacency.shape[0]
-    m = sp.diags(mask.astype(np.float64))
-    a = m @ adjacency @ m + sp.identity(n, format="csr")
-    deg = np.asarray(a.sum(axis=1)).ravel()
-    return sp.diags(1.0 / deg) @ a
-
-
-def _vertex_normals(vertices, faces):
-    """(V,3) area-weighted vertex normals (not normalised)."""
-    f = np.asarray(faces, dtype=np.int64)
-    n = validity.face_normals(vertices, f)
-    out = np.zeros((len(vertices), 3))
-    for k in range(3):  # the three corners of every face, vectorised
-        np.add.at(out, f[:, k], n)
-    return out
-
+# ---------------------------------------------------------------- component volume
 
 def component_volume_mm3(vertices, faces, medial_points, region):
     """Approximate volume (mm³) of the solid under ``region``: cones from its faces to their medial
@@ -269,8 +234,8 @@ def thickening_target(vertices, faces, axis, region, t_t, smooth_rings=None,
     vec = vertices - np.asarray(axis.points)[np.maximum(sn, 0)]
     dist = np.linalg.norm(vec, axis=1)
     t_v = 2.0 * dist
-    adj = vertex_adjacency(faces, n)
-    avg = _mean_operator(adj, region)
+    adj = deform.vertex_adjacency(faces, n)
+    avg = deform.mean_operator(adj, region)
     if smooth_rings is None:
         f = np.asarray(faces)[region[faces].all(axis=1)]
         edge = np.linalg.norm(vertices[f] - vertices[np.roll(f, 1, axis=1)], axis=2).mean() \
@@ -292,7 +257,7 @@ def thickening_target(vertices, faces, axis, region, t_t, smooth_rings=None,
     # only the normal part of a move thickens; a region vertex lying on a face that is parallel to
     # the direction (e.g. the floor around the foot of a neck) would merely slide along the
     # surface into its neighbours, so the amount is scaled by cos(u, n̄), n̄ the smoothed normal
-    n_bar = _vertex_normals(vertices, faces)
+    n_bar = deform.vertex_normals(vertices, faces)
     for _ in range(smooth_rings):
         n_bar = avg @ n_bar
     n_bar /= np.maximum(np.linalg.norm(n_bar, axis=1, keepdims=True), 1e-300)
@@ -505,203 +470,11 @@ def tube_field(points, normals, spine, t_t, max_amount=None, detail=0.5, falloff
     return done()
 
 
-def _unit_vertex_normals(vertices, faces):
-    n = _vertex_normals(vertices, faces)
-    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
-
-
-def flip_coplanar_edges(vertices, faces, live=None, max_rounds=50, cos_coplanar=1.0 - 1e-10):
-    """Delaunay edge flips between coplanar faces (the shape is unchanged exactly).
-
-    Mesh booleans and edge splitting leave flat faces fanned into slivers, which a smooth
-    displacement flips however small it is. An interior edge ab with opposite corners c, d is
-    flipped to cd when its two faces are coplanar and the angles at c and d sum to more than π
-    (then the quad is convex and cd is the Delaunay diagonal), repeated until none is left.
-    Each round flips an independent set (no face twice), vectorised. ``live``: (V,) bool, only
-    edges with an end in it. Returns new faces (orientation kept).
-    """
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.array(faces, dtype=np.int64)
-    n = len(v)
-    for _ in range(max_rounds):  # rounds of independent flips, each vectorised
-        a = f.ravel()
-        b = np.roll(f, -1, axis=1).ravel()
-        c = np.roll(f, -2, axis=1).ravel()
-        fid = np.repeat(np.arange(len(f)), 3)
-        key = np.minimum(a, b) * n + np.maximum(a, b)
-        order = np.argsort(key, kind="stable")
-        ks = key[order]
-        pair = np.flatnonzero(ks[1:] == ks[:-1])
-        h1, h2 = order[pair], order[pair + 1]       # the two half-edges of an interior edge
-        ea, eb, ec, ed = a[h1], b[h1], c[h1], c[h2]
-        f1, f2 = fid[h1], fid[h2]
-        ok = ec != ed
-        if live is not None:
-            ok &= live[ea] | live[eb]
-        nrm = validity._unit(validity.face_normals(v, f))
-        ok &= np.einsum("ij,ij->i", nrm[f1], nrm[f2]) > cos_coplanar
-
-        def angle(p, q, r):  # at p, between q and r
-            u, w = v[q] - v[p], v[r] - v[p]
-            return np.arctan2(np.linalg.norm(np.cross(u, w), axis=1),
-                              np.einsum("ij,ij->i", u, w))
-
-        score = angle(ec, ea, eb) + angle(ed, ea, eb) - np.pi
-        ok &= score > 1e-9
-        ok &= ~np.isin(np.minimum(ec, ed) * n + np.maximum(ec, ed), key)  # cd not yet an edge
-        idx = np.flatnonzero(ok)
-        if len(idx) == 0:
-            break
-        # independent set: an edge flips when it has the best score on both its faces
-        rank = np.empty(len(idx), dtype=np.int64)
-        rank[np.argsort(-score[idx], kind="stable")] = np.arange(len(idx))
-        best = np.full(len(f), len(idx), dtype=np.int64)
-        np.minimum.at(best, f1[idx], rank)
-        np.minimum.at(best, f2[idx], rank)
-        pick = idx[(best[f1[idx]] == rank) & (best[f2[idx]] == rank)]
-        # also no two flips creating the same new edge in one round
-        new_key = np.minimum(ec[pick], ed[pick]) * n + np.maximum(ec[pick], ed[pick])
-        _, first = np.unique(new_key, return_index=True)
-        pick = pick[np.sort(first)]
-        f[f1[pick]] = np.column_stack([ea[pick], ed[pick], ec[pick]])
-        f[f2[pick]] = np.column_stack([ed[pick], eb[pick], ec[pick]])
-    return f
-
-
-
-def keep_flat_faces_flat(vertices, faces, displacement, max_tilt=0.2):
-    """Displacement that keeps flat faces flat where it pushes a vertex nearly in their plane.
-
-    The tube map pushes a face that a thin part meets (the body face round a neck's foot, and
-    the ring where the neck's wall meets it) aside in that face's plane; a spine a little off
-    the face normal would tilt the push by a few µm, the face would no longer be flat and TetGen
-    could no longer merge it into one facet. Per moved vertex, of its incident faces whose plane
-    the move nearly lies in (normal part below ``max_tilt`` of the move), the one nearest in
-    plane has the normal part removed. A vertex inside one flat facet of a tessellated tube
-    moves along that facet's normal and is left alone. Returns a new (V,3) array.
-    """
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    d = np.array(displacement, dtype=np.float64)
-    nf = validity._unit(validity.face_normals(v, f))
-    norm = np.linalg.norm(d, axis=1)
-    corner_v = f.ravel()
-    corner_n = np.repeat(nf, 3, axis=0)
-    tilt = np.abs(np.einsum("ij,ij->i", d[corner_v], corner_n)) / np.maximum(norm[corner_v],
-                                                                              1e-300)
-    ok = (norm[corner_v] > 0) & (tilt < max_tilt)
-    best = np.full(len(v), np.inf)
-    np.minimum.at(best, corner_v[ok], tilt[ok])
-    pick = ok & (tilt == best[corner_v])
-    vi, first = np.unique(corner_v[pick], return_index=True)
-    n = corner_n[np.flatnonzero(pick)[first]]
-    d[vi] -= np.einsum("ij,ij->i", d[vi], n)[:, None] * n
-    return d
-
-def refine_for_field(vertices, faces, field, rel=0.25, max_turn_deg=15.0, min_edge_mm=0.05,
-                     max_rounds=10):
-    """Split edges (at midpoints, conforming) where the displacement field varies too fast for
-    straight triangles to follow it. ``field(points, normals) -> (displacement, direction)``.
-
-    The map of :func:`tube_field` is one-to-one, but a straight triangle only follows it when its
-    corners move alike: a long body-face sliver fanning from a neck's foot round the neck flips
-    when its apex moves out. An edge is split when the move directions at its ends differ by
-    more than ``max_turn_deg`` (it spans too wide an angle round the spine), or the field at its
-    midpoint departs from the mean of its ends by more than ``rel``·length (it spans the moving
-    zone), and it is longer than ``min_edge_mm``. New points lie on the old faces: the shape is
-    unchanged, original vertices keep their indices. Returns (vertices, faces, displacement).
-    """
-    from stressrelief.core.surface import split_long_edges
-
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    cos_turn = np.cos(np.radians(max_turn_deg))
-    d0 = field(v, _unit_vertex_normals(v, f))[0]
-    f = flip_coplanar_edges(v, f, live=np.any(d0 != 0, axis=1))
-    for _ in range(max_rounds):  # rounds of refinement, each vectorised
-        nm = _unit_vertex_normals(v, f)
-        d, u = field(v, nm)
-
-        def should_split(vv, edges, length, d=d, u=u, nm=nm):
-            a, b = edges[:, 0], edges[:, 1]
-            nmid = nm[a] + nm[b]
-            nmid /= np.maximum(np.linalg.norm(nmid, axis=1, keepdims=True), 1e-300)
-            dm, um = field(0.5 * (vv[a] + vv[b]), nmid)
-            live = np.any(d[a] != 0, axis=1) | np.any(d[b] != 0, axis=1) \
-                | np.any(dm != 0, axis=1)
-            bend = np.linalg.norm(dm - 0.5 * (d[a] + d[b]), axis=1)
-            # the direction at a still end is unknown: compare the other end with the midpoint
-            ua = np.where(np.any(u[a] != 0, axis=1)[:, None], u[a], um)
-            ub = np.where(np.any(u[b] != 0, axis=1)[:, None], u[b], um)
-            turn = np.einsum("ij,ij->i", ua, ub) < cos_turn
-            return live & (length > min_edge_mm) & ((bend > rel * length) | turn)
-
-        v2, f2 = split_long_edges(v, f, np.inf, max_rounds=1, should_split=should_split)
-        if len(v2) == len(v):
-            break
-        v = v2
-        d2 = field(v, _unit_vertex_normals(v, f2))[0]
-        f = flip_coplanar_edges(v, f2, live=np.any(d2 != 0, axis=1))
-    return v, f, field(v, _unit_vertex_normals(v, f))[0]
-
-
-def displace_safely(vertices, faces, target, n_steps=4, max_halvings=5):
-    """Apply ``target`` (V,3) mm in increments, keeping the mesh valid after each (see module doc).
-
-    Returns ``(displacement, info)``: the achieved displacement (exactly 0 where the target is 0)
-    and {"fraction_applied_min", "fraction_applied_mean", "checks", "vertices_stopped"}.
-    """
-    vertices = np.asarray(vertices, dtype=np.float64)
-    faces = np.asarray(faces, dtype=np.int64)
-    moving = np.any(target != 0, axis=1)
-    frac = np.zeros(len(vertices))
-    step = np.where(moving, 1.0 / n_steps, 0.0)
-    halvings = np.zeros(len(vertices), dtype=np.int64)
-    ref_n = validity._unit(validity.face_normals(vertices, faces))
-    pairs = validity.edge_face_pairs(faces)
-    ref_dots = np.einsum("ij,ij->i", ref_n[pairs[:, 0]], ref_n[pairs[:, 1]])
-    checks = 0
-    for _ in range(4 * n_steps * (max_halvings + 1)):  # bounded number of increments
-        active = moving & (frac < 1.0) & (halvings <= max_halvings)
-        if not active.any():
-            break
-        trial = np.where(active, np.minimum(frac + step, 1.0), frac)
-        for _ in range(max_halvings + 2):  # revert offending vertices until the state is valid
-            x = vertices + trial[:, None] * target
-            changed = trial != frac
-            if not changed.any():
-                break
-            # only faces touching a vertex moved in this trial can have become invalid: the
-            # others are as in the last accepted state, valid among themselves, and every pair
-            # with a changed face is tested (against the whole mesh)
-            bad = validity.invalid_faces(x, faces, ref_n, changed, pairs, ref_dots)
-            checks += 1
-            if not bad.any():
-                break
-            culprit = np.zeros(len(vertices), dtype=bool)
-            culprit[faces[bad].ravel()] = True
-            culprit &= changed
-            if not culprit.any():  # cannot happen (a bad face touches a changed vertex): safety
-                culprit = changed
-            trial = np.where(culprit, frac, trial)
-            step = np.where(culprit, 0.5 * step, step)
-            halvings += culprit
-        frac = trial
-    disp = frac[:, None] * target
-    info = {
-        "fraction_applied_min": float(frac[moving].min()) if moving.any() else 1.0,
-        "fraction_applied_mean": float(frac[moving].mean()) if moving.any() else 1.0,
-        "checks": int(checks),
-        "vertices_stopped": int(np.count_nonzero(moving & (frac < 1.0))),
-    }
-    return disp, info
-
-
 def thicken_region(vertices, faces, axis, region, t_t, anchors=None, **kw):
     """Thickened vertex positions (V,3) mm and info: :func:`thickening_target` then
-    :func:`displace_safely`."""
+    ``deform.displace_safely``."""
     target = thickening_target(vertices, faces, axis, region, t_t, anchors=anchors)
-    disp, info = displace_safely(vertices, faces, target, **kw)
+    disp, info = deform.displace_safely(vertices, faces, target, **kw)
     info["target_max_mm"] = float(np.linalg.norm(target, axis=1).max())
     return np.asarray(vertices) + disp, info
 
@@ -780,7 +553,7 @@ class ThickenCorrection(Correction):
 
         A tube-like component (:func:`component_spine`) gets the tube map of
         :func:`tube_field`, after the surface round it is refined so that straight triangles
-        follow it (:func:`refine_for_field`); other components (sheets) the per-vertex field of
+        follow it (``deform.refine_for_field``); other components (sheets) the per-vertex field of
         :func:`thickening_target`.
         """
         v0, f0 = np.asarray(surface.vertices), np.asarray(surface.faces)
@@ -807,9 +580,10 @@ class ThickenCorrection(Correction):
             # triangles a quarter of the growth across follow the map; smaller ones would only
             # make the tet mesh finer (TetGen grades from the smallest surface feature)
             grow = max(0.5 * (c["t_t"] - c["t_min"]) for c in comps if c["spine"] is not None)
-            v, f, _ = refine_for_field(v0, f0, all_fields, min_edge_mm=max(0.05, 0.25 * grow))
+            v, f, _ = deform.refine_for_field(v0, f0, all_fields,
+                                              min_edge_mm=max(0.05, 0.25 * grow))
         refined = len(v) > len(v0) or not np.array_equal(f, f0)
-        normals = _unit_vertex_normals(v, f)
+        normals = deform.unit_vertex_normals(v, f)
         targets, regions = [], []
         for c in comps:
             pad = np.zeros(len(v) - len(v0), dtype=bool)
@@ -821,13 +595,13 @@ class ThickenCorrection(Correction):
                 tgt = thickening_target(v, f, axis, np.concatenate([c["region"], pad]),
                                         c["t_t"], anchors=anchors,
                                         max_amount=0.5 * (c["t_t"] - c["t_min"]))
-            targets.append(keep_flat_faces_flat(v, f, tgt))
+            targets.append(deform.keep_flat_faces_flat(v, f, tgt))
             regions.append(np.concatenate([c["region"], pad]) | np.any(tgt != 0, axis=1))
         out = []
         for k in range(1, len(comps) + 1):
             for subset in itertools.combinations(range(len(comps)), k):  # ≤ 2^4 − 1 subsets
                 target = np.sum([targets[i] for i in subset], axis=0)
-                disp, info = displace_safely(v, f, target, n_steps=self.n_steps)
+                disp, info = deform.displace_safely(v, f, target, n_steps=self.n_steps)
                 if not np.any(disp):
                     continue
                 parts = []
