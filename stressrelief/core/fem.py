@@ -41,13 +41,19 @@ import scipy.sparse as sp
 from stressrelief.core import solvers
 from stressrelief.core.errors import InputError
 from stressrelief.core.progress import report
-
-# Edge nodes 4..9 lie on these corner pairs (C3D10 order).
-TET10_EDGES = np.array([[0, 1], [1, 2], [2, 0], [0, 3], [1, 3], [2, 3]])
-TRI6_EDGES = np.array([[0, 1], [1, 2], [2, 0]])
-# The four faces of a tet10 as tri6 (corners then edges 01,12,20), outward for positive tets.
-TET10_FACES = np.array([[0, 2, 1, 6, 5, 4], [0, 1, 3, 4, 8, 7],
-                        [1, 2, 3, 5, 9, 8], [0, 3, 2, 7, 9, 6]])
+from stressrelief.core.tet10 import (  # noqa: F401  (re-exported: fem.tet_rule etc.)
+    TET10_EDGES,
+    TET10_FACES,
+    TRI6_EDGES,
+    curved_elements,
+    inv3,
+    node_pairs,
+    shape_gradients,
+    tet10_shape,
+    tet_rule,
+    tri6_shape,
+    tri_rule,
+)
 
 
 @dataclass
@@ -111,117 +117,12 @@ class LoadCase:
     name: str = ""
 
 
-# ---------------------------------------------------------------- quadrature & shape functions
-
-def _perm_points(a, b, kind):
-    if kind == "aaab":
-        return [[a, a, a, b], [a, a, b, a], [a, b, a, a], [b, a, a, a]]
-    # "aabb": the 6 arrangements of two a and two b
-    return [[a, a, b, b], [a, b, a, b], [a, b, b, a], [b, a, a, b], [b, a, b, a], [b, b, a, a]]
-
-
-def tet_rule(name):
-    """(barycentric points (Q,4), weights (Q,) summing to 1/6 = reference-tet volume)."""
-    if name == "tet4":
-        a, b = 0.5854101966249685, 0.1381966011250105
-        pts = np.array([[a, b, b, b], [b, a, b, b], [b, b, a, b], [b, b, b, a]])
-        w = np.full(4, 0.25)
-    elif name == "tet14":  # degree 5
-        a1 = 0.0927352503108912
-        a2 = 0.3108859192633006
-        c = 0.0455037041256496
-        pts = np.array(_perm_points(a1, 1 - 3 * a1, "aaab") + _perm_points(a2, 1 - 3 * a2, "aaab")
-                       + _perm_points(c, 0.5 - c, "aabb"))
-        w = np.array([0.0734930431163619] * 4 + [0.1126879257180159] * 4
-                     + [0.0425460207770815] * 6)
-    else:
-        raise ValueError(name)
-    return pts, w / w.sum() / 6.0
-
-
-def tri_rule():
-    """Dunavant degree-4, 6 points: (barycentric (6,3), weights summing to 1/2)."""
-    a, b = 0.445948490915965, 0.091576213509771
-    pts = np.array([[a, a, 1 - 2 * a], [a, 1 - 2 * a, a], [1 - 2 * a, a, a],
-                    [b, b, 1 - 2 * b], [b, 1 - 2 * b, b], [1 - 2 * b, b, b]])
-    w = np.array([0.223381589678011] * 3 + [0.109951743655322] * 3)
-    return pts, w / w.sum() / 2.0
-
-
-def _quadratic_shape(L, edges):
-    """Values (Q,n) and barycentric derivatives dN/dL (Q,n,nc) of quadratic Lagrange functions."""
-    nc = L.shape[1]
-    Q = len(L)
-    N = np.concatenate([L * (2 * L - 1), 4 * L[:, edges[:, 0]] * L[:, edges[:, 1]]], axis=1)
-    dL = np.zeros((Q, nc + len(edges), nc))
-    dL[:, np.arange(nc), np.arange(nc)] = 4 * L - 1
-    k = nc + np.arange(len(edges))
-    dL[:, k, edges[:, 0]] = 4 * L[:, edges[:, 1]]
-    dL[:, k, edges[:, 1]] = 4 * L[:, edges[:, 0]]
-    return N, dL
-
-
-def tet10_shape(L):
-    """N (Q,10) and dN/dξ (Q,10,3) at barycentric points L (Q,4); ξ = (L1, L2, L3)."""
-    N, dL = _quadratic_shape(np.asarray(L, dtype=np.float64), TET10_EDGES)
-    return N, dL[:, :, 1:] - dL[:, :, :1]
-
-
-def tri6_shape(L):
-    """N (Q,6) and dN/dξ (Q,6,2) at barycentric points L (Q,3); ξ = (L1, L2)."""
-    N, dL = _quadratic_shape(np.asarray(L, dtype=np.float64), TRI6_EDGES)
-    return N, dL[:, :, 1:] - dL[:, :, :1]
-
-
 def von_mises(stress):
     """Von Mises stress (paper eq. 8) of Voigt stresses (..., 6) ordered xx,yy,zz,xy,yz,zx."""
     s = np.asarray(stress)
     sxx, syy, szz, sxy, syz, szx = np.moveaxis(s, -1, 0)
     return np.sqrt(np.maximum(0.5 * ((sxx - syy) ** 2 + (syy - szz) ** 2 + (szz - sxx) ** 2)
                               + 3.0 * (sxy ** 2 + syz ** 2 + szx ** 2), 0.0))
-
-
-def curved_elements(nodes, tets, rtol=1e-9):
-    """(M,) bool: element has an edge node off its edge midpoint by more than rtol·edge length."""
-    x = nodes[tets]
-    mid = 0.5 * (x[:, TET10_EDGES[:, 0]] + x[:, TET10_EDGES[:, 1]])
-    length = np.linalg.norm(x[:, TET10_EDGES[:, 0]] - x[:, TET10_EDGES[:, 1]], axis=2)
-    off = np.linalg.norm(x[:, 4:] - mid, axis=2)
-    return np.any(off > rtol * length, axis=1)
-
-
-def _gradients(X, dNref):
-    """Physical shape gradients G (C,Q,10,3) and det J (C,Q) for element coords X (C,10,3)."""
-    J = np.einsum("cai,qaj->cqij", X, dNref)
-    Jinv, det = inv3(J)
-    G = np.einsum("qaj,cqjk->cqak", dNref, Jinv)
-    return G, det
-
-
-def inv3(J):
-    """Inverse and determinant of (..., 3, 3) matrices by cofactors (vectorized, no LAPACK
-    call per matrix). Singular matrices give inf/nan in the inverse and det 0."""
-    a, b, c = J[..., 0, 0], J[..., 0, 1], J[..., 0, 2]
-    d, e, f = J[..., 1, 0], J[..., 1, 1], J[..., 1, 2]
-    g, h, i = J[..., 2, 0], J[..., 2, 1], J[..., 2, 2]
-    co = np.empty_like(J)
-    co[..., 0, 0] = e * i - f * h
-    co[..., 0, 1] = c * h - b * i
-    co[..., 0, 2] = b * f - c * e
-    co[..., 1, 0] = f * g - d * i
-    co[..., 1, 1] = a * i - c * g
-    co[..., 1, 2] = c * d - a * f
-    co[..., 2, 0] = d * h - e * g
-    co[..., 2, 1] = b * g - a * h
-    co[..., 2, 2] = a * e - b * d
-    det = a * co[..., 0, 0] + b * co[..., 1, 0] + c * co[..., 2, 0]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return co / det[..., None, None], det
-
-
-def _node_pairs():
-    """(55, 2) local node pairs (a, b) with a <= b of a 10-node element."""
-    return np.array([(a, b) for a in range(10) for b in range(a, 10)])
 
 
 # ----------------------------------------------------------------------------------- solution
@@ -354,7 +255,7 @@ class Model:
         """
         lam, mu = self.material.lame
         M, n = len(self.tets), len(self.nodes)
-        pairs = _node_pairs()
+        pairs = node_pairs()
         transposed = np.array([3 * j + i for i in range(3) for j in range(3)])
         p, q = self.tets[:, pairs[:, 0]], self.tets[:, pairs[:, 1]]
         uniq, inv = np.unique(np.minimum(p, q) * n + np.maximum(p, q), return_inverse=True)
@@ -411,7 +312,7 @@ class Model:
         Jinv, det = inv3(J)
         self._check_det(det)
         if not hasattr(self, "_M55"):
-            pairs = _node_pairs()
+            pairs = node_pairs()
             Mfull = np.einsum("q,qak,qbl->abkl", w, dN, dN)
             self._M55 = Mfull[pairs[:, 0], pairs[:, 1]].reshape(55, 9)
         C = len(T)
@@ -425,7 +326,7 @@ class Model:
 
     def _curved_stiffness(self, T, w, dN, lam, mu):
         """Node-pair blocks (55, 9, C) of curved elements by the 14-point rule."""
-        G, det = _gradients(self.nodes[T], dN)
+        G, det = shape_gradients(self.nodes[T], dN)
         self._check_det(det)
         wdet = det * w
         C = len(T)
@@ -436,7 +337,7 @@ class Model:
         tr = np.einsum("eakbk->eab", A)
         Ke = lam * A + mu * A.transpose(0, 1, 4, 3, 2)
         Ke += mu * tr[:, :, None, :, None] * np.eye(3)[None, None, :, None, :]
-        pairs = _node_pairs()
+        pairs = node_pairs()
         blocks = Ke[:, pairs[:, 0], :, pairs[:, 1], :]     # (55, C, 3, 3)
         return blocks.reshape(55, C, 9).transpose(0, 2, 1), wdet
 
@@ -598,7 +499,7 @@ class Model:
         stress = np.empty((M, 4, 6))
         for c0 in range(0, M, self.chunk):
             T = self.tets[c0:c0 + self.chunk]
-            G, _ = _gradients(self.nodes[T], dN)
+            G, _ = shape_gradients(self.nodes[T], dN)
             H = np.einsum("cai,cqaj->cqij", u[T], G)  # displacement gradient
             eps = 0.5 * (H + H.transpose(0, 1, 3, 2))
             tr = np.trace(eps, axis1=2, axis2=3)

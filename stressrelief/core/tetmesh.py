@@ -26,14 +26,7 @@ from . import mesh_io
 from . import surface as surface_mod
 from .errors import InputError
 from .progress import report
-
-#: local corner pairs of the six edges, in C3D10 order (nodes 4..9)
-TET10_EDGES = np.array([[0, 1], [1, 2], [2, 0], [0, 3], [1, 3], [2, 3]])
-#: the four faces as outward tri6 (corners, then edge midpoints 01, 12, 20 of the triangle)
-TET10_FACES = np.array([[0, 2, 1, 6, 5, 4],
-                        [0, 1, 3, 4, 8, 7],
-                        [1, 2, 3, 5, 9, 8],
-                        [0, 3, 2, 7, 9, 6]])
+from .tet10 import TET10_EDGES, TET10_FACES, tet10_shape, tet_rule  # noqa: F401 (re-export)
 
 
 def orient_positive(nodes, tets4):
@@ -83,10 +76,8 @@ def boundary_tri6(tets10):
 
 
 # --------------------------------------------------------------------------- quadrature, shape
-#: 4-point Gauss rule on the unit tet (degree 2): barycentric (L1, L2, L3); weights sum to 1
-GAUSS4_A, GAUSS4_B = 0.5854101966249685, 0.1381966011250105
-GAUSS4 = np.array([[GAUSS4_B, GAUSS4_B, GAUSS4_B], [GAUSS4_A, GAUSS4_B, GAUSS4_B],
-                   [GAUSS4_B, GAUSS4_A, GAUSS4_B], [GAUSS4_B, GAUSS4_B, GAUSS4_A]])
+#: the 4-point Gauss points of :func:`tet10.tet_rule` as ξ = (L1, L2, L3)
+GAUSS4 = tet_rule("tet4")[0][:, 1:]
 #: 5-point rule, degree 3 (exact for det J of a quadratic tet): centroid −4/5, others 9/20
 DEG3_POINTS = np.array([[0.25, 0.25, 0.25], [1 / 6, 1 / 6, 1 / 6], [0.5, 1 / 6, 1 / 6],
                         [1 / 6, 0.5, 1 / 6], [1 / 6, 1 / 6, 0.5]])
@@ -95,17 +86,9 @@ CORNERS = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0
 
 
 def tet10_shape_gradients(xi):
-    """dN/dξ (10,3) of the C3D10 shape functions at reference point ξ = (ξ, η, ζ).
-
-    Barycentrics L0 = 1−ξ−η−ζ, L1 = ξ, L2 = η, L3 = ζ; corners N = L(2L−1), edge ij: 4 Li Lj.
-    """
-    L = np.array([1.0 - xi[0] - xi[1] - xi[2], xi[0], xi[1], xi[2]])
-    dL = np.array([[-1.0, -1.0, -1.0], [1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]])
-    g = np.zeros((10, 3))
-    g[:4] = (4.0 * L - 1.0)[:, None] * dL
-    for m, (i, j) in enumerate(TET10_EDGES):
-        g[4 + m] = 4.0 * (L[i] * dL[j] + L[j] * dL[i])
-    return g
+    """dN/dξ (10,3) of the C3D10 shape functions at reference point ξ = (L1, L2, L3)."""
+    xi = np.asarray(xi, dtype=np.float64)
+    return tet10_shape(np.concatenate([[1.0 - xi.sum()], xi])[None])[1][0]
 
 
 def jacobian_determinants(nodes, tets10, points):

@@ -284,7 +284,7 @@ def _solve_manufactured(n, L, mat, u_ex, sig_ex, b_ex, grad_ex):
     Lq, w = fem.tet_rule("tet14")
     N, dN = fem.tet10_shape(Lq)
     X = nodes[tets]
-    G, det = fem._gradients(X, dN)
+    G, det = fem.shape_gradients(X, dN)
     xq = np.einsum("qa,eai->eqi", N, X)
     wdet = w * det
     f = np.zeros((len(nodes), 3))

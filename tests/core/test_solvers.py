@@ -63,7 +63,7 @@ def test_solve_many_reuse_equals_direct_solves(block, trailing, monkeypatch):
     cases = _cases(model, faces)
     if not trailing:  # without the ctypes binding: Schur complement by back-substitutions
         monkeypatch.setenv("STRESSRELIEF_NO_CHOLMOD_C", "1")
-    assert (solvers._cholmod_c() is not None) == trailing
+    assert (solvers.cholmod_c() is not None) == trailing
     # block elimination reuse on: force the reuse path by pretending factoring is very costly.
     # With the binding: the Model's path (node blocks, one node order of the whole mesh);
     # without: a CSR K and METIS per fixed set.
@@ -199,7 +199,7 @@ def test_node_blocks_give_the_same_matrices_as_dof_level_extraction(block):
     nodes = rng.permutation(len(model.nodes))[: 2 * len(model.nodes) // 3]
     dofs = (3 * nodes[:, None] + np.arange(3)).ravel()
     A = nb.lower_permuted(nodes)
-    B = solvers._lower_permuted(model.K, dofs)
+    B = solvers.lower_permuted(model.K, dofs)
     assert A.shape == B.shape and A.has_sorted_indices
     assert np.array_equal(A.indptr, B.indptr) and np.array_equal(A.indices, B.indices)
     assert np.array_equal(A.data, B.data)
@@ -225,7 +225,7 @@ def test_node_order_is_a_fill_reducing_permutation(block, monkeypatch):
     n = len(model.nodes)
     for p in (a, b):
         assert np.array_equal(np.sort(p), np.arange(n))
-    cm = solvers._import_cholmod()
+    cm = solvers.import_cholmod()
 
     def fill(p):  # nnz of L for K's pattern in order p (diagonally dominant values: SPD)
         A = model.blocks.lower_permuted(p)
