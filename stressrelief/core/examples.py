@@ -19,7 +19,8 @@ _paths.add_site_packages()
 
 import manifold3d as m3d  # noqa: E402
 
-from stressrelief.core.surface import Surface, split_long_edges  # noqa: E402
+from stressrelief.core.refine import split_long_edges  # noqa: E402
+from stressrelief.core.surface import Surface  # noqa: E402
 
 #: longest triangle edge of the built-in solids (mm): like a scanned or exported mesh, and unlike
 #: manifold3d's full-length strips, every part has vertices that a correction can move

@@ -10,7 +10,7 @@ midpoints of edges 01, 12, 20, 03, 13, 23. Corners are positively oriented:
 det[x1-x0, x2-x0, x3-x0] > 0. Coordinates in mm, volumes in mm³.
 
 "Analysis resolution is not display resolution": :func:`tetrahedralize` meshes a simplified
-analysis surface (:func:`surface.simplify_for_analysis`) at a mesh size that lands near
+analysis surface (:func:`simplify.simplify_for_analysis`) at a mesh size that lands near
 100–300k quadratic dofs by default; :func:`sample_nodal` maps nodal results back to the
 full-resolution input surface.
 """
@@ -23,9 +23,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import mesh_io
-from . import surface as surface_mod
 from .errors import InputError
+from .ftetwild import ftetwild_tets
+from .mesh_topology import edge_table, manifold_pairs
 from .progress import report
+from .simplify import KEEP_FACES, simplify_for_analysis
+from .surface import face_unit_normals
 from .tet10 import TET10_EDGES, TET10_FACES, tet10_shape, tet_rule  # noqa: F401 (re-export)
 
 
@@ -301,9 +304,9 @@ COPLANAR_EDGE_FRACTION = 0.2
 
 def coplanar_edge_fraction(surf):
     """Fraction of the surface's edges whose two faces are coplanar within 0.1°."""
-    n = surface_mod._face_unit_normals(surf.vertices, surf.faces)
-    he, face_of, _, inverse, counts = surface_mod._edges(surf.faces)
-    i, j = surface_mod._manifold_pairs(he, face_of, inverse, counts)
+    n = face_unit_normals(surf.vertices, surf.faces)
+    he, face_of, _, inverse, counts = edge_table(surf.faces)
+    i, j = manifold_pairs(he, face_of, inverse, counts)
     cos = np.einsum("ij,ij->i", n[face_of[i]], n[face_of[j]])
     return float(np.mean(cos > np.cos(np.radians(0.1)))) if len(cos) else 0.0
 
@@ -427,8 +430,8 @@ def tetrahedralize(surface, mesh_size_mm=None, backend="tetgen", progress=None, 
     so measuring is the reliable way; fTetWild gets the first guess only (a second fTetWild
     run costs more than it saves).
     If the surface is much finer than the mesh size (``simplify``), the analysis surface is
-    :func:`surface.simplify_for_analysis` of it (bounded Hausdorff and thickness change), except
-    for a surface of at most ``surface.KEEP_FACES`` faces that is not CAD-like
+    :func:`simplify.simplify_for_analysis` of it (bounded Hausdorff and thickness change), except
+    for a surface of at most ``simplify.KEEP_FACES`` faces that is not CAD-like
     (:func:`coplanar_edge_fraction`), which is meshed as it is.
     ``backend``: "tetgen" (quality switches ``pq1.5/12``, max volume h³/(6√2), the variant
     chosen by :func:`_tetgen_cascade`) or "ftetwild" (bounded effort, in a child process, see
@@ -453,11 +456,11 @@ def tetrahedralize(surface, mesh_size_mm=None, backend="tetgen", progress=None, 
     # extent
     cap = max(0.25 * float(np.ptp(surface.vertices, axis=0).min()), mesh_size_mm)
     first, keep_surface = mesh_size_mm, preserve_surface
-    # a scan-like surface of few faces is meshed as it is (surface.KEEP_FACES); a CAD-like one
+    # a scan-like surface of few faces is meshed as it is (simplify.KEEP_FACES); a CAD-like one
     # (flat faces made of sliver fans) is still simplified: kept, its slivers go into the tets
     # (the weak figure: Y, and a corrected neck whose next thickening stopped at 165 vertices)
     keep_faces = (0 if coplanar_edge_fraction(surface) >= COPLANAR_EDGE_FRACTION
-                  else surface_mod.KEEP_FACES)
+                  else KEEP_FACES)
     simplified = None  # (size, analysis surface): valid for this size and every larger one
     sizes, counts, best = [], [], None
     for _ in range(MAX_SIZING_ROUNDS if auto else 1):
@@ -469,7 +472,7 @@ def tetrahedralize(surface, mesh_size_mm=None, backend="tetgen", progress=None, 
             analysis = simplified[1]
         else:
             report(progress, "simplify", 0.0)
-            analysis = surface_mod.simplify_for_analysis(
+            analysis = simplify_for_analysis(
                 surface, mesh_size_mm, progress=progress,
                 accept=_tetgen_accepts if backend == "tetgen" else None, keep_faces=keep_faces)
             simplified = (mesh_size_mm, analysis)
@@ -481,7 +484,7 @@ def tetrahedralize(surface, mesh_size_mm=None, backend="tetgen", progress=None, 
             nodes, tets4, sw = _tetgen_cascade(analysis, mesh_size_mm, radius_edge,
                                                min_dihedral_deg, keep_surface)
         else:
-            nodes, tets4 = surface_mod.ftetwild_tets(analysis.vertices, analysis.faces,
+            nodes, tets4 = ftetwild_tets(analysis.vertices, analysis.faces,
                                                      edge_length_mm=mesh_size_mm,
                                                      progress=progress, stage="tetrahedralize")
         timings[backend] += time.perf_counter() - t2
