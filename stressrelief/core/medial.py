@@ -50,6 +50,7 @@ from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
 from stressrelief.core.errors import InputError
+from stressrelief.core.triangle_mesh import face_geometry
 
 CREASE_DEG = 40.0  # dihedral angle above which face normals are not averaged (sharp edge)
 SEPARATION_ANGLE_DEG = 100.0  # default pruning angle; 90° box edges are pruned, slabs kept
@@ -142,13 +143,6 @@ def _check_mesh(vertices, faces):
     return v, f.astype(np.int64)
 
 
-def _face_normals(v, f):
-    cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    area2 = np.linalg.norm(cross, axis=1)
-    normals = cross / np.maximum(area2, 1e-300)[:, None]
-    return normals, 0.5 * area2
-
-
 def _corner_normals(v, f, face_n, crease_deg=CREASE_DEG):
     """Crease-aware normals at each face corner (M,3,3) and a smooth-vertex flag (V,).
 
@@ -205,7 +199,7 @@ def _surface_samples(v, f, n_samples, seed):
     Returns (points (S,3), normals (S,3), area mm², source face (S,) or -1 for a vertex sample,
     corner normals (M,3,3), face areas (M,)).
     """
-    face_n, face_a = _face_normals(v, f)
+    _, face_n, face_a = face_geometry(v, f)
     corner_n, smooth = _corner_normals(v, f, face_n)
     rng = np.random.default_rng(seed)
     total = face_a.sum()

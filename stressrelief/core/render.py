@@ -20,6 +20,7 @@ direction; counts from different views and from a mesh before/after a small chan
 import numpy as np
 
 from stressrelief.core.errors import InputError
+from stressrelief.core.triangle_mesh import vertex_normals
 
 N_VIEWS = 5  # paper §4.2: one view from above and four at polar angle pi/4
 VIEW_POLAR_ANGLE_RAD = np.pi / 4.0
@@ -279,16 +280,6 @@ def visual_profile(
 
 # ----------------------------------------------------------------------------------------------
 # pictures
-
-
-def vertex_normals(vertices, faces):
-    """(N,3) area-weighted unit vertex normals."""
-    v, f = np.asarray(vertices, float), np.asarray(faces, np.int64)
-    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    vn = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(vn, f[:, k], fn)
-    return vn / np.maximum(np.linalg.norm(vn, axis=1), 1e-300)[:, None]
 
 
 def legend_bar_box(resolution):

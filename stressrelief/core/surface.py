@@ -16,6 +16,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .triangle_mesh import (  # noqa: F401  (surface.<name> as before)
+    face_areas,
+    face_normals_raw,
+    face_unit_normals,
+    signed_volumes,
+    vertex_normals,
+)
+
 
 @dataclass
 class Surface:
@@ -53,45 +61,11 @@ class Surface:
         return trimesh.Trimesh(self.vertices, self.faces, process=False)
 
 
-def face_normals_raw(vertices, faces):
-    """Unnormalised face normals (M,3), length 2 × area (mm²), right-handed in face order."""
-    t = vertices[faces]
-    return np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
-
-
-def face_areas(vertices, faces):
-    """Face areas (M,) in mm²."""
-    return 0.5 * np.linalg.norm(face_normals_raw(vertices, faces), axis=1)
-
-
-def face_unit_normals(vertices, faces):
-    """Unit face normals (M,3); zero-area faces give (near) zero vectors."""
-    n = face_normals_raw(vertices, faces)
-    return n / (np.linalg.norm(n, axis=1, keepdims=True) + 1e-300)
-
-
-def signed_volumes(vertices, faces):
-    """Signed volume of the tet (origin, face) per face; the sum is the enclosed volume."""
-    t = vertices[faces]
-    c = t.mean(axis=(0, 1)) if len(t) else np.zeros(3)  # shift origin to cut round-off
-    a, b, d = t[:, 0] - c, t[:, 1] - c, t[:, 2] - c
-    return np.einsum("ij,ij->i", a, np.cross(b, d)) / 6.0
-
-
 def bbox_diagonal(vertices):
     """Length (mm) of the bounding-box diagonal of (N,3) points; 0 for none."""
     if len(vertices) == 0:
         return 0.0
     return float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0)))
-
-
-def vertex_normals(vertices, faces):
-    """Area-weighted unit vertex normals (N,3)."""
-    n = face_normals_raw(vertices, faces)  # length = 2 × area
-    vn = np.zeros_like(vertices)
-    for k in range(3):
-        np.add.at(vn, faces[:, k], n)
-    return vn / (np.linalg.norm(vn, axis=1, keepdims=True) + 1e-300)
 
 
 def canonical_faces(faces):

@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from stressrelief.core.triangle_mesh import enclosed_volume_mm3 as mesh_volume_mm3  # noqa: F401
+
 #: paper §4, eq. 9: weights of effectiveness and visual impact
 W_EFFECTIVENESS = 0.7
 W_VISUAL = 0.3
@@ -38,12 +40,6 @@ def surface_like(surface, vertices):
     if dataclasses.is_dataclass(surface):
         return dataclasses.replace(surface, vertices=vertices)
     return type(surface)(vertices=vertices, faces=np.asarray(surface.faces))
-
-
-def mesh_volume_mm3(vertices, faces):
-    """Enclosed volume (mm³) of a closed, outward-oriented triangle mesh (divergence theorem)."""
-    v = np.asarray(vertices, dtype=np.float64)[np.asarray(faces)]
-    return float(np.einsum("ij,ij->i", v[:, 0], np.cross(v[:, 1], v[:, 2])).sum() / 6.0)
 
 
 @dataclass

@@ -23,6 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from stressrelief.core.corrections import validity
+from stressrelief.core.triangle_mesh import vertex_normals as unitvertex_normals
 
 
 def vertex_adjacency(faces, n_vertices):
@@ -46,17 +47,7 @@ def mean_operator(adjacency, mask):
 
 def vertex_normals(vertices, faces):
     """(V,3) area-weighted vertex normals (not normalised)."""
-    f = np.asarray(faces, dtype=np.int64)
-    n = validity.face_normals(vertices, f)
-    out = np.zeros((len(vertices), 3))
-    for k in range(3):  # the three corners of every face, vectorised
-        np.add.at(out, f[:, k], n)
-    return out
-
-
-def unitvertex_normals(vertices, faces):
-    n = vertex_normals(vertices, faces)
-    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    return unitvertex_normals(vertices, faces, unit=False)
 
 
 def flip_coplanar_edges(vertices, faces, live=None, max_rounds=50, cos_coplanar=1.0 - 1e-10):

@@ -62,6 +62,7 @@ from stressrelief.core.corrections.base import (
     mesh_volume_mm3,
     register,
 )
+from stressrelief.core.triangle_mesh import face_normals_raw
 
 C_T = 1.1            # §4.2: t_t = c_t·t_d
 W_SIGMA = 0.8        # eq. 12: w_σ^t
@@ -121,7 +122,7 @@ def component_volume_mm3(vertices, faces, medial_points, region):
     if len(f) == 0:
         return 0.0
     v = vertices[f]
-    n2 = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])      # 2·area·normal
+    n2 = face_normals_raw(vertices, f)      # 2·area·normal
     c = v.mean(axis=1)
     m = medial_points[f].mean(axis=1)
     return float(np.abs(np.einsum("ij,ij->i", n2, c - m)).sum() / 6.0)

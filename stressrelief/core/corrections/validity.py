@@ -22,13 +22,9 @@ Checks, per face touching a moved vertex:
 import numpy as np
 from scipy.spatial import cKDTree
 
+from stressrelief.core.triangle_mesh import face_normals_raw as face_normals  # noqa: F401
+
 _TOL = 1e-9
-
-
-def face_normals(vertices, faces):
-    """Unnormalised face normals (|n| = 2·area), (F,3)."""
-    v = vertices[faces]
-    return np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
 
 
 def _unit(a):

@@ -11,6 +11,7 @@ import numpy as np
 from scipy.spatial import ConvexHull
 
 from stressrelief.core.loads.geometry import G_MS2, _unit, mass_properties
+from stressrelief.core.triangle_mesh import face_areas
 
 
 @dataclass
@@ -66,7 +67,7 @@ def hull_faces(vertices, faces, up=(0, 0, 1), margin_frac=0.01, coplanar_deg=3.0
     tri = vertices[simp]
     size = float(np.ptp(vertices, axis=0).max())
     n_tri = len(simp)
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    area = face_areas(vertices, simp)
     nb = hull.neighbors  # neighbour opposite vertex k
     # greedy clustering on the Gauss map, largest triangle first (loop over clusters)
     cos_tol = np.cos(np.radians(coplanar_deg))

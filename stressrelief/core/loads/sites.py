@@ -9,6 +9,8 @@ Units: mm, mm².
 import numpy as np
 from scipy.spatial import cKDTree
 
+from stressrelief.core.triangle_mesh import face_normals_raw
+
 #: sites per h² of surface, measured 0.74-0.97 on four shapes (sphere, box, dumbbell, human) at
 #: h = 2 and 4 mm
 SITES_PER_CELL_AREA = 0.85
@@ -75,7 +77,7 @@ def grid_sites(vertices, faces, spacing_mm, seed=0, max_pairs=2_000_000):
     f = np.asarray(faces, dtype=np.int64)
     h = float(spacing_mm)
     tri = v[f]
-    cr = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    cr = face_normals_raw(v, f)
     area2 = np.linalg.norm(cr, axis=1)
     nrm = cr / np.where(area2 > 0, area2, 1.0)[:, None]
     lo = np.floor(tri.min(axis=1) / h).astype(np.int64)
