@@ -154,9 +154,10 @@ def validate(vertices, faces, body=None, check_self_intersections=True):
         pairs = self_intersections(vertices, faces, max_pairs=1)
         if len(pairs):
             n_pairs = len(self_intersections(vertices, faces))
-            shells = " (overlapping shells)" if n_bodies_kept > 1 else ""
-            raise InputError(f"The surface intersects itself{shells}: {n_pairs} crossing "
-                             "triangle pairs; run again with --repair.",
+            overlap = " (overlapping shells)" if n_bodies_kept > 1 else ""
+            where = ", ".join(f"{x:.4g}" for x in vertices[faces[pairs[0]]].mean(axis=(0, 1)))
+            raise InputError(f"The surface intersects itself{overlap}: {n_pairs} triangle pairs "
+                             f"cross or touch (one near {where} mm); run again with --repair.",
                              defect="self_intersecting")
     if n_bodies_kept > 1:
         raise InputError(f"The mesh holds {n_bodies} separate bodies; pick one with --body N "

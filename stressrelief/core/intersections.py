@@ -1,22 +1,43 @@
 # SPDX-License-Identifier: LGPL-2.1-or-later
-"""Self-intersection test of a triangle mesh: which face pairs cross each other.
+"""The self-intersection test of a triangle mesh, with exact orientation predicates.
 
-Broad phase: uniform-grid hashing of face bounding boxes; narrow phase: orientation predicates,
-vectorized over all candidate pairs. Lengths in mm.
+A surface is embedded when faces that share no vertex are disjoint (as closed sets), faces that
+share one vertex meet only there, and faces that share an edge meet only along it. Every other
+contact is a self-intersection: proper crossings, but also crossings that lie exactly on a
+triangle edge or diagonal (two overlapping offset CAD cubes cross only there) and faces that
+touch without crossing (TetGen refuses those as well).
+
+The test is decided by the signs of orientation determinants alone, computed exactly: in
+floating point with Shewchuk's static error bound ("Adaptive precision floating-point
+arithmetic and fast robust geometric predicates", 1997, the ``orient3d``/``orient2d`` A-stage
+bounds), and, for the few determinants the bound cannot decide, again in integer arithmetic
+on the exact binary values of the coordinates. So there is no tolerance: an exactly zero
+determinant is zero, and a crossing by 1e-12 mm is a crossing.
+
+Broad phase: uniform-grid hashing of face bounding boxes; narrow phase vectorized over all
+candidate pairs (Möller 1997's edge-triangle formulation: two closed triangles meet iff an
+edge of one meets the other). Lengths in mm.
 """
 
 import numpy as np
 
-from .surface import bbox_diagonal
+_EPS = 2.0 ** -53
+_O3D_BOUND = (7.0 + 56.0 * _EPS) * _EPS
+_O2D_BOUND = (3.0 + 16.0 * _EPS) * _EPS
+#: coordinate pairs kept when a plane is seen along axis k (0: drop x, 1: drop y, 2: drop z)
+_KEEP = np.array([[1, 2], [2, 0], [0, 1]])
 
 
-def candidate_pairs(lo, hi, budget_per_face=24):
-    """Face pairs whose boxes overlap: uniform-grid broad phase, all vectorized.
+def candidate_pairs(lo, hi, budget_per_face=24, among=None):
+    """Face pairs (K,2) whose boxes overlap: uniform-grid broad phase, all vectorized.
 
     The cell size starts at the median box extent and doubles until the number of (face, cell)
     entries is at most ``budget_per_face`` × faces, so a few large faces cannot explode it.
+    ``among`` ((M,) bool) keeps only the pairs with at least one face in it.
     """
     m = len(lo)
+    if m == 0:
+        return np.zeros((0, 2), dtype=np.int64)
     cell = max(float(np.median(np.max(hi - lo, axis=1))), 1e-300)
     origin = lo.min(axis=0)
     while True:
@@ -36,6 +57,11 @@ def candidate_pairs(lo, hi, budget_per_face=24):
     iz = c0[face, 2] + local // (sx * sy)
     dims = c1.max(axis=0) + 2
     key = (ix * dims[1] + iy) * dims[2] + iz
+    if among is not None:  # only cells that hold a face of interest can give a pair
+        hot = np.unique(key[among[face]])
+        keep = np.isin(key, hot)
+        key, face = key[keep], face[keep]
+        total = len(key)
     order = np.lexsort((face, key))
     key, face = key[order], face[order]
     starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
@@ -48,6 +74,9 @@ def candidate_pairs(lo, hi, budget_per_face=24):
     first = np.repeat(np.arange(total), per)
     second = first + 1 + (np.arange(n_pairs) - np.repeat(np.cumsum(per) - per, per))
     a, b = face[first], face[second]
+    if among is not None:
+        keep = among[a] | among[b]
+        a, b = a[keep], b[keep]
     pairs = np.unique(np.minimum(a, b) * m + np.maximum(a, b))
     a, b = pairs // m, pairs % m
     overlap = np.all((lo[a] <= hi[b]) & (lo[b] <= hi[a]), axis=1)
@@ -55,87 +84,195 @@ def candidate_pairs(lo, hi, budget_per_face=24):
 
 
 def orient3(a, b, c, d):
-    """Signed volume ×6 of tets (a,b,c,d), row-wise."""
+    """Signed volume ×6 of tets (a,b,c,d), row-wise, in floating point (not exact)."""
     return np.einsum("ij,ij->i", b - a, np.cross(c - a, d - a))
 
 
-def _segments_cross_triangles(p, q, a, b, c, tol):
-    """Segment pq properly crosses triangle abc (strict, non-coplanar), row-wise.
+# --------------------------------------------------------------------------- exact predicates
+class _Predicates:
+    """Exact signs of orientation determinants over the vertices of one mesh (by index).
 
-    Signed distances of p and q to the plane must have strictly opposite signs (so a segment
-    from a shared vertex never counts), and the line pq must pass strictly inside the three
-    edges (signs of orient3(p,q,edge) all agree beyond ``tol``). A crossing exactly through an
-    edge is therefore missed (measure zero; real overlaps also cross faces properly), but
-    near-coincident edges of scanned meshes (bunny hole fill, 5e-4 mm) are not false alarms.
+    Floating point decides where the result exceeds Shewchuk's error bound; the rest are
+    recomputed with Python integers: every coordinate is m·2^e with an integer m of 53 bits, so
+    scaled by 2^k (k from the smallest exponent present) all of them are integers, and sums and
+    products of integers are exact. The integer copy is built only when first needed.
     """
-    n = np.cross(b - a, c - a)
-    nn = np.linalg.norm(n, axis=1) + 1e-300
-    dp = np.einsum("ij,ij->i", p - a, n) / nn
-    dq = np.einsum("ij,ij->i", q - a, n) / nn
-    cross_plane = ((dp > tol) & (dq < -tol)) | ((dp < -tol) & (dq > tol))
-    lpq = np.linalg.norm(q - p, axis=1) + 1e-300
-    s = []
-    for u, v in ((a, b), (b, c), (c, a)):
-        s.append(orient3(p, q, u, v) / (lpq * (np.linalg.norm(v - u, axis=1) + 1e-300)))
-    s = np.column_stack(s)
-    inside = np.all(s > tol, axis=1) | np.all(s < -tol, axis=1)
-    return cross_plane & inside
+
+    def __init__(self, vertices):
+        self.v = vertices
+        self._exact = None
+        self.n_exact = 0  # determinants the float filter could not decide (for the tests)
+
+    def exact(self):
+        if self._exact is None:
+            v = self.v
+            mant, expo = np.frexp(v)
+            ints = (mant * 2.0 ** 53).astype(np.int64)
+            nonzero = ints != 0
+            k = 53 - int(expo[nonzero].min()) if nonzero.any() else 0
+            shift = np.where(nonzero, expo - 53 + k, 0).astype(np.int64)
+            self._exact = ints.astype(object) * (np.full(v.shape, 2, dtype=object)
+                                                 ** shift.astype(object))
+        return self._exact
+
+    def orient3d(self, a, b, c, d):
+        """(K,) int8 sign of the orientation of vertices a, b, c, d (index arrays)."""
+        v = self.v
+        pd = v[d]
+        ad, bd, cd = v[a] - pd, v[b] - pd, v[c] - pd
+        bc = bd[:, 0] * cd[:, 1] - bd[:, 1] * cd[:, 0]
+        ca = cd[:, 0] * ad[:, 1] - cd[:, 1] * ad[:, 0]
+        ab = ad[:, 0] * bd[:, 1] - ad[:, 1] * bd[:, 0]
+        det = ad[:, 2] * bc + bd[:, 2] * ca + cd[:, 2] * ab
+        perm = ((np.abs(bd[:, 0] * cd[:, 1]) + np.abs(bd[:, 1] * cd[:, 0])) * np.abs(ad[:, 2])
+                + (np.abs(cd[:, 0] * ad[:, 1]) + np.abs(cd[:, 1] * ad[:, 0])) * np.abs(bd[:, 2])
+                + (np.abs(ad[:, 0] * bd[:, 1]) + np.abs(ad[:, 1] * bd[:, 0])) * np.abs(cd[:, 2]))
+        sign = np.sign(det).astype(np.int8)
+        # every term a product with an exact zero difference: the determinant is exactly zero
+        unsure = (np.abs(det) <= _O3D_BOUND * perm) & (perm > 0)
+        if unsure.any():
+            i = np.flatnonzero(unsure)
+            self.n_exact += len(i)
+            e = self.exact()
+            pd = e[d[i]]
+            ad, bd, cd = e[a[i]] - pd, e[b[i]] - pd, e[c[i]] - pd
+            det = (ad[:, 2] * (bd[:, 0] * cd[:, 1] - bd[:, 1] * cd[:, 0])
+                   + bd[:, 2] * (cd[:, 0] * ad[:, 1] - cd[:, 1] * ad[:, 0])
+                   + cd[:, 2] * (ad[:, 0] * bd[:, 1] - ad[:, 1] * bd[:, 0]))
+            sign[i] = (det > 0).astype(np.int8) - (det < 0).astype(np.int8)
+        return sign
+
+    def orient2d(self, a, b, c, axis):
+        """(K,) int8 sign of the orientation of a, b, c seen along ``axis`` (K,) (0, 1, 2)."""
+        keep = _KEEP[axis]
+        rows = np.arange(len(a))
+
+        def xy(idx, src):
+            return src[idx, keep[:, 0]], src[idx, keep[:, 1]]
+
+        (ax, ay), (bx, by), (cx, cy) = xy(a, self.v), xy(b, self.v), xy(c, self.v)
+        left = (ax - cx) * (by - cy)
+        right = (ay - cy) * (bx - cx)
+        det = left - right
+        sign = np.sign(det).astype(np.int8)
+        unsure = (np.abs(det) <= _O2D_BOUND * (np.abs(left) + np.abs(right))) & (
+            (left != 0) | (right != 0))
+        if unsure.any():
+            i = rows[unsure]
+            self.n_exact += len(i)
+            e = self.exact()
+            k = keep[i]
+            ax, ay = e[a[i], k[:, 0]], e[a[i], k[:, 1]]
+            bx, by = e[b[i], k[:, 0]], e[b[i], k[:, 1]]
+            cx, cy = e[c[i], k[:, 0]], e[c[i], k[:, 1]]
+            det = (ax - cx) * (by - cy) - (ay - cy) * (bx - cx)
+            sign[i] = (det > 0).astype(np.int8) - (det < 0).astype(np.int8)
+        return sign
 
 
-def _coplanar_overlap(t1, t2, n, tol):
-    """Coplanar triangles overlap with positive area (strict 2D tests), row-wise."""
-    drop = np.argmax(np.abs(n), axis=1)
-    keep = np.array([[1, 2], [0, 2], [0, 1]])[drop]
-    rows = np.arange(len(t1))[:, None, None]
-    p1 = t1[rows, np.arange(3)[None, :, None], keep[:, None, :]]  # (K,3,2) projected to 2D
-    p2 = t2[rows, np.arange(3)[None, :, None], keep[:, None, :]]
+def _plane_axes(pred, faces):
+    """Per face: the axis to look along so the face projects without collapsing, and whether
+    the face is exactly collinear (zero area: it has no plane, and is skipped)."""
+    v = pred.v
+    t = v[faces]
+    n = np.abs(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]))
+    s = np.column_stack([pred.orient2d(faces[:, 0], faces[:, 1], faces[:, 2],
+                                       np.full(len(faces), k)) for k in range(3)])
+    # the largest normal component whose exact projected orientation is not zero
+    axis = np.argmax(np.where(s != 0, n + 1e-300, -1.0), axis=1)
+    return axis, ~(s != 0).any(axis=1)
 
-    def orient2(a, b, c):
-        return (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
 
-    hit = np.zeros(len(t1), dtype=bool)
-    scale = tol * tol
-    for i in range(3):  # edges of t1 against edges of t2: proper crossings only
-        a, b = p1[:, i], p1[:, (i + 1) % 3]
-        for j in range(3):
-            c, d = p2[:, j], p2[:, (j + 1) % 3]
-            o1, o2 = orient2(a, b, c), orient2(a, b, d)
-            o3, o4 = orient2(c, d, a), orient2(c, d, b)
-            hit |= (o1 * o2 < -scale) & (o3 * o4 < -scale)
+def _segment_meets_triangle(pred, p, q, tri, axis, sp, sq):
+    """(K,) bool: closed segment p–q meets the closed triangle ``tri`` (K,3) (index arrays).
 
-    def strictly_inside(pt, tri):
-        s = np.column_stack([orient2(tri[:, k], tri[:, (k + 1) % 3], pt) for k in range(3)])
-        return np.all(s > scale, axis=1) | np.all(s < -scale, axis=1)
-
-    for k in range(3):  # one triangle inside the other (checks every vertex: shared ones fail)
-        hit |= strictly_inside(p1[:, k], p2) | strictly_inside(p2[:, k], p1)
+    ``sp``, ``sq``: exact signs of p and q against the triangle's plane. A segment off the plane
+    meets it in one point; that point is in the triangle iff the line pq turns the same way
+    (or not at all) around its three edges. A segment in the plane is tested in 2D, seen along
+    the triangle's ``axis``: an end inside, or a (closed) crossing with one of its edges.
+    """
+    hit = np.zeros(len(p), dtype=bool)
+    reach = sp * sq <= 0
+    flat = reach & (sp == 0) & (sq == 0)
+    lin = np.flatnonzero(reach & ~flat)
+    if len(lin):
+        a, b, c = tri[lin, 0], tri[lin, 1], tri[lin, 2]
+        pp, qq = p[lin], q[lin]
+        s = np.column_stack([pred.orient3d(pp, qq, a, b), pred.orient3d(pp, qq, b, c),
+                             pred.orient3d(pp, qq, c, a)])
+        hit[lin] = np.all(s >= 0, axis=1) | np.all(s <= 0, axis=1)
+    cop = np.flatnonzero(flat)
+    if len(cop):
+        hit[cop] = _segment_meets_triangle_2d(pred, p[cop], q[cop], tri[cop], axis[cop])
     return hit
 
 
-def self_intersections(vertices, faces, max_pairs=None, chunk=500_000):
-    """Pairs of faces (K,2) that intersect other than along a shared vertex or edge.
+def _segment_meets_triangle_2d(pred, p, q, tri, axis):
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    turn = pred.orient2d(a, b, c, axis)  # nonzero: the triangle does not collapse on this axis
 
-    Broad phase: uniform-grid hashing of face bounding boxes (:func:`candidate_pairs`). Narrow
-    phase, vectorized over all candidate pairs (the edge–triangle formulation of the
-    Möller 1997 test: two non-coplanar triangles intersect iff an edge of one crosses the
-    other): six strict segment–triangle tests; coplanar pairs get strict 2D edge-crossing and
-    containment tests. Pairs sharing an edge intersect only when folded flat onto each other
-    (opposite vertices coplanar and on the same side); pairs sharing a vertex use the same
-    strict tests, which ignore the shared point. Touching without crossing is not reported;
-    the tolerance is 1e-7 × bbox diagonal and zero-area faces are skipped.
+    def inside(x):
+        s = np.column_stack([pred.orient2d(a, b, x, axis), pred.orient2d(b, c, x, axis),
+                             pred.orient2d(c, a, x, axis)]) * turn[:, None]
+        return np.all(s >= 0, axis=1)
+
+    hit = inside(p) | inside(q)
+    keep = _KEEP[axis]
+    for u, w in ((a, b), (b, c), (c, a)):
+        o1, o2 = pred.orient2d(p, q, u, axis), pred.orient2d(p, q, w, axis)
+        o3, o4 = pred.orient2d(u, w, p, axis), pred.orient2d(u, w, q, axis)
+        hit |= (o1 * o2 < 0) & (o3 * o4 < 0)
+        # touching and collinear contacts: an end of one segment lying on the other
+        for o, x, s0, s1 in ((o1, u, p, q), (o2, w, p, q), (o3, p, u, w), (o4, q, u, w)):
+            on = o == 0
+            if on.any():
+                pts = _project(pred.v, x, keep)
+                e0, e1 = _project(pred.v, s0, keep), _project(pred.v, s1, keep)
+                between = np.all((np.minimum(e0, e1) <= pts) & (pts <= np.maximum(e0, e1)),
+                                 axis=1)
+                hit |= on & between
+    return hit
+
+
+def _project(v, idx, keep):
+    """(K,2) coordinates of vertices ``idx`` on the kept axis pair of each row."""
+    return np.column_stack([v[idx, keep[:, 0]], v[idx, keep[:, 1]]])
+
+
+# --------------------------------------------------------------------------- the test
+def self_intersections(vertices, faces, max_pairs=None, chunk=200_000, test_faces=None):
+    """Pairs of faces (K,2) that meet other than in a shared vertex or a shared edge.
+
+    Exact (see the module doc): a crossing exactly on an edge or a diagonal counts, so do faces
+    that touch without crossing and two faces folded flat onto each other over their shared
+    edge; faces sharing a vertex count only if they meet beyond it. Zero-area (exactly
+    collinear) faces have no plane and are skipped. ``test_faces`` (indices or (M,) bool)
+    limits the search to pairs with at least one of them; ``max_pairs`` stops early.
     """
-    vertices = np.asarray(vertices, dtype=np.float64)
+    vertices = np.ascontiguousarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
+    if len(faces) == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    among = None
+    if test_faces is not None:
+        test_faces = np.asarray(test_faces)
+        among = test_faces.astype(bool) if test_faces.dtype == bool else np.zeros(len(faces),
+                                                                                   dtype=bool)
+        if test_faces.dtype != bool:
+            among[test_faces.astype(np.int64)] = True
+        if not among.any():
+            return np.zeros((0, 2), dtype=np.int64)
     tri = vertices[faces]
-    pairs = candidate_pairs(tri.min(axis=1), tri.max(axis=1))
-    # 1e-7 × diagonal: above float32 round-off of STL coordinates, far below print resolution
-    tol = 1e-7 * bbox_diagonal(vertices)
+    pairs = candidate_pairs(tri.min(axis=1), tri.max(axis=1), among=among)
+    pred = _Predicates(vertices)
+    axis, collinear = _plane_axes(pred, faces)
+    pairs = pairs[~(collinear[pairs[:, 0]] | collinear[pairs[:, 1]])]
     found = []
     n_found = 0
     for s in range(0, len(pairs), chunk):
-        fa, fb = pairs[s:s + chunk, 0], pairs[s:s + chunk, 1]
-        hit = _intersect_pairs(vertices, faces, fa, fb, tol)
-        found.append(pairs[s:s + chunk][hit])
+        part = pairs[s:s + chunk]
+        hit = _intersect_pairs(pred, faces, axis, part[:, 0], part[:, 1])
+        found.append(part[hit])
         n_found += int(hit.sum())
         if max_pairs is not None and n_found >= max_pairs:
             break
@@ -143,56 +280,50 @@ def self_intersections(vertices, faces, max_pairs=None, chunk=500_000):
     return out[:max_pairs] if max_pairs is not None else out
 
 
-def _intersect_pairs(vertices, faces, fa, fb, tol):
+def _intersect_pairs(pred, faces, axis, fa, fb):
+    """(K,) bool: faces fa[k] and fb[k] meet beyond their shared vertices (exact)."""
     A, B = faces[fa], faces[fb]
-    shared = (A[:, :, None] == B[:, None, :])  # (K,3,3)
-    n_shared = shared.sum(axis=(1, 2))
-    t1, t2 = vertices[A], vertices[B]
-    n1 = np.cross(t1[:, 1] - t1[:, 0], t1[:, 2] - t1[:, 0])
-    n2 = np.cross(t2[:, 1] - t2[:, 0], t2[:, 2] - t2[:, 0])
-    l1 = np.linalg.norm(n1, axis=1)
-    l2 = np.linalg.norm(n2, axis=1)
-    # zero-area (collinear) faces, e.g. T-junction fillers, have no plane: skip them
-    valid = (l1 > 2 * tol * np.max(np.ptp(t1, axis=1), axis=1)) & (
-        l2 > 2 * tol * np.max(np.ptp(t2, axis=1), axis=1))
-    d1 = np.einsum("kij,kj->ki", t1 - t2[:, :1], n2) / (l2[:, None] + 1e-300)  # t1 to plane 2
-    d2 = np.einsum("kij,kj->ki", t2 - t1[:, :1], n1) / (l1[:, None] + 1e-300)
-    coplanar = np.all(np.abs(d1) <= tol, axis=1) & np.all(np.abs(d2) <= tol, axis=1)
-    hit = np.zeros(len(fa), dtype=bool)
-
-    # shared edge: only a flat fold (opposite vertices coplanar, on the same side of the edge)
-    e = valid & (n_shared == 2)
-    if e.any():
-        idx = np.flatnonzero(e)
-        own_a = ~shared[idx].any(axis=2)  # vertex of A not in B
-        own_b = ~shared[idx].any(axis=1)
-        pa = t1[idx][own_a]
-        pb = t2[idx][own_b]
-        dist_b = np.abs(np.einsum("kj,kj->k", pb - t1[idx, 0], n1[idx])) / l1[idx]
-        same_side = np.einsum("kj,kj->k", n1[idx], n2[idx]) < 0  # folded: normals opposite
-        span = np.linalg.norm(pa - t1[idx].mean(axis=1), axis=1)
-        hit[idx] = (dist_b <= 1e-6 * span + tol) & same_side
-
-    # separating planes: all (unshared) vertices of one triangle strictly on one side of the
-    # other's plane → no contact beyond a shared vertex. This discards most candidates cheaply.
-    sh_a, sh_b = shared.any(axis=2), shared.any(axis=1)
-    sep = (np.all((d1 > tol) | sh_a, axis=1) | np.all((d1 < -tol) | sh_a, axis=1)
-           | np.all((d2 > tol) | sh_b, axis=1) | np.all((d2 < -tol) | sh_b, axis=1))
-    g = valid & (n_shared <= 1) & (~sep | coplanar)
-    if g.any():
-        idx = np.flatnonzero(g)
-        cop = coplanar[idx]
-        ncop = idx[~cop]
-        h = np.zeros(len(ncop), dtype=bool)
-        if len(ncop):
-            a1, b1, c1 = t1[ncop, 0], t1[ncop, 1], t1[ncop, 2]
-            a2, b2, c2 = t2[ncop, 0], t2[ncop, 1], t2[ncop, 2]
-            for p, q in ((a1, b1), (b1, c1), (c1, a1)):
-                h |= _segments_cross_triangles(p, q, a2, b2, c2, tol)
-            for p, q in ((a2, b2), (b2, c2), (c2, a2)):
-                h |= _segments_cross_triangles(p, q, a1, b1, c1, tol)
-            hit[ncop] = h
-        ycop = idx[cop]
-        if len(ycop):
-            hit[ycop] = _coplanar_overlap(t1[ycop], t2[ycop], n1[ycop], tol)
+    shared = A[:, :, None] == B[:, None, :]  # (K,3,3)
+    in_b, in_a = shared.any(axis=2), shared.any(axis=1)  # vertex of A in B, of B in A
+    n_shared = in_b.sum(axis=1)
+    k = len(fa)
+    # signs of each triangle's corners against the other's plane (0 at shared corners)
+    s_a = np.column_stack([pred.orient3d(B[:, 0], B[:, 1], B[:, 2], A[:, i]) for i in range(3)])
+    s_b = np.column_stack([pred.orient3d(A[:, 0], A[:, 1], A[:, 2], B[:, i]) for i in range(3)])
+    hit = n_shared == 3  # the same face twice
+    # shared edge: they meet beyond it only when folded flat, the third corners on one side
+    e = np.flatnonzero(n_shared == 2)
+    if len(e):
+        own_a = np.argmin(in_b[e], axis=1)
+        own_b = np.argmin(in_a[e], axis=1)
+        ea = A[e]
+        u = np.where(own_a[:, None] == np.arange(3), -1, ea)
+        u = np.sort(u, axis=1)[:, 1:]  # the two shared vertex ids
+        pa, pb = ea[np.arange(len(e)), own_a], B[e][np.arange(len(e)), own_b]
+        coplanar = s_b[e, own_b] == 0
+        ax = axis[fa[e]]
+        side = pred.orient2d(u[:, 0], u[:, 1], pa, ax) * pred.orient2d(u[:, 0], u[:, 1], pb, ax)
+        hit[e] = coplanar & (side > 0)
+    # no shared edge: an edge of one (the one opposite the shared vertex, if any) meets the other
+    g = n_shared <= 1
+    # all unshared corners strictly on one side of the other's plane: at most a shared vertex
+    sep = (np.all((s_a > 0) | in_b, axis=1) | np.all((s_a < 0) | in_b, axis=1)
+           | np.all((s_b > 0) | in_a, axis=1) | np.all((s_b < 0) | in_a, axis=1))
+    rows = np.flatnonzero(g & ~sep)
+    if len(rows):
+        tests = []  # (row, first end, second end, sign, sign, triangle's face) per edge test
+        for own, other, s_own, in_other, face_other in ((A, B, s_a, in_b, fb),
+                                                         (B, A, s_b, in_a, fa)):
+            for i, j in ((0, 1), (1, 2), (2, 0)):
+                # an edge touching the shared vertex only meets the other face there (or the
+                # opposite edge finds the contact too)
+                ok = ~(in_other[rows, i] | in_other[rows, j])
+                r = rows[ok]
+                tests.append((r, own[r, i], own[r, j], s_own[r, i], s_own[r, j], other[r],
+                              face_other[r]))
+        r, p, q, sp, sq, tri, f_tri = (np.concatenate(x) for x in zip(*tests))
+        h = _segment_meets_triangle(pred, p, q, tri, axis[f_tri], sp, sq)
+        hit_g = np.zeros(k, dtype=bool)
+        np.logical_or.at(hit_g, r, h)
+        hit |= hit_g
     return hit

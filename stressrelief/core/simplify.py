@@ -98,8 +98,7 @@ def simplify_for_analysis(surface, mesh_size_mm, hausdorff_frac=0.1, thickness_t
     (the sampled measure itself scatters by ~10 % at the 95th percentile, so p95 is only
     reported), and the thinnest 1 % stays within ``thickness_tol`` — a thin leg stays a leg;
     (3) the result passes :func:`validate` (watertight, manifold, no self-intersection) and
-    ``accept(surface)`` if given (the mesher's own check: TetGen also refuses faces that
-    touch without crossing, which :func:`self_intersections` lets pass on purpose).
+    ``accept(surface)`` if given (the mesher's own check, e.g. TetGen's recovery of the surface).
     If any fails, the reduction is bisected towards 0 (up to 5 tries) and the largest accepted
     reduction wins; if none passes the original is returned. ``return_stats`` also returns the
     measured numbers.

@@ -139,8 +139,6 @@ def test_self_intersecting(tmp_path, out):
     assert_bad_input(run("tetra", p, "-o", out), "intersect", "--repair")
 
 
-@pytest.mark.xfail(strict=True, reason="core.surface.validate reports overlapping shells as "
-                   "'2 separate bodies' (the bodies check runs before the self-intersection one)")
 def test_overlapping_shells_are_self_intersecting(tmp_path, out):
     p = write_stl(tmp_path / "overlap.stl", *combine(box(), box(origin=(5, 5, 5))))
     assert_bad_input(run("tetra", p, "-o", out), "intersect")

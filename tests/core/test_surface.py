@@ -158,6 +158,83 @@ def test_folded_single_surface():
     assert np.all(np.isin(pairs, fan).any(axis=1))
 
 
+def test_crossings_exactly_on_edges_and_diagonals_are_found():
+    # two 10 mm CAD cubes offset by 5 mm along x, y, z: every crossing point of their faces lies
+    # exactly on a face diagonal or edge of the other cube
+    v, f = concat(box(), box(shift=(5, 5, 5)))
+    pairs = surface.self_intersections(v, f)
+    n_first = len(box()[1])
+    assert len(pairs) > 0 and np.all((pairs[:, 0] < n_first) != (pairs[:, 1] < n_first))
+    defect, msg = defect_of(v, f)
+    assert defect == "self_intersecting" and "intersects itself" in msg
+    # a single edge-on-edge crossing: a triangle's edge passing exactly through another's
+    # diagonal point, no face vertex inside the other
+    v = np.array([[0, 0, 0], [2, 0, 0], [0, 2, 0],             # diagonal x + y = 2
+                  [1, 1, -1], [1, 1, 1], [3, 3, 0]], dtype=float)
+    f = np.array([[0, 1, 2], [3, 4, 5]])
+    assert len(surface.self_intersections(v, f)) == 1
+    v[3:5, 0] += 1e-12  # the edge now passes just outside the diagonal: no contact
+    assert len(surface.self_intersections(v, f)) == 0
+
+
+def test_touching_counts_and_a_gap_does_not():
+    # faces that touch without crossing are not an embedded surface (TetGen refuses them)
+    v, f = concat(box(), box(shift=(10, 0, 0)))
+    assert len(surface.self_intersections(v, f)) > 0
+    v, f = concat(box(), box(shift=(10 + 1e-9, 0, 0)))
+    assert len(surface.self_intersections(v, f)) == 0
+
+
+def test_shared_vertices_and_edges_are_not_intersections():
+    # a box with coplanar fans of many faces (every face pair meets in a vertex, an edge, or
+    # not at all), on the grid and in general position (rotated)
+    m = trimesh.creation.box((12.0, 8.0, 6.0)).subdivide().subdivide()
+    rot = trimesh.transformations.random_rotation_matrix(np.random.default_rng(3).random(3))
+    for vv in (np.asarray(m.vertices), np.asarray(m.vertices) @ rot[:3, :3].T):
+        assert len(surface.self_intersections(vv, np.asarray(m.faces))) == 0
+    # two faces on a shared edge meet beyond it only when folded flat onto each other
+    f = np.array([[0, 1, 2], [1, 0, 3]])
+    for far, n_pairs in (([0.5, 0.5, 0.0], 1), ([0.5, -1.0, 0.0], 0), ([0.5, 0.5, 0.1], 0)):
+        v = np.array([[0, 0, 0], [1, 0, 0], [0.5, 1, 0], far], dtype=float)
+        assert len(surface.self_intersections(v, f)) == n_pairs, far
+    # sharing one vertex: meeting beyond it is found, touching only there is not
+    v = np.array([[0, 0, 0], [2, 0, 0], [0, 2, 0], [1, 1, -1], [1, 1, 1]], dtype=float)
+    assert len(surface.self_intersections(v, np.array([[0, 1, 2], [0, 3, 4]]))) == 1
+    v[3:5, 0] = -1.0
+    assert len(surface.self_intersections(v, np.array([[0, 1, 2], [0, 3, 4]]))) == 0
+
+
+def test_orientation_signs_are_exact():
+    from fractions import Fraction
+
+    from stressrelief.core import intersections
+
+    # points on (or within rounding of) a tilted plane: the float determinant is noise there
+    rng = np.random.default_rng(7)
+    a, b, c = rng.random((3, 3)) * 100
+    st = rng.random((2000, 2))
+    d = a + st[:, :1] * (b - a) + st[:, 1:] * (c - a)
+    d[::2] = np.nextafter(d[::2], np.inf)
+    v = np.vstack([[a, b, c], d])
+    n = len(d)
+    pred = intersections._Predicates(v)
+    got = pred.orient3d(np.zeros(n, int), np.ones(n, int), np.full(n, 2), 3 + np.arange(n))
+    assert pred.n_exact > 100  # the exact path was needed and taken
+
+    def exact(p, q, r, s):
+        p, q, r, s = ([Fraction(x) for x in y] for y in (p, q, r, s))
+        u = [q[i] - s[i] for i in range(3)]
+        w = [r[i] - s[i] for i in range(3)]
+        z = [p[i] - s[i] for i in range(3)]
+        det = (z[2] * (u[0] * w[1] - u[1] * w[0]) + u[2] * (w[0] * z[1] - w[1] * z[0])
+               + w[2] * (z[0] * u[1] - z[1] * u[0]))
+        return (det > 0) - (det < 0)
+
+    want = [exact(a, b, c, x) for x in d[:300]]
+    np.testing.assert_array_equal(got[:300], want)
+    assert len(set(want)) >= 2  # both sides (and the plane) occur
+
+
 def test_no_false_self_intersections_on_smooth_sphere():
     ico = trimesh.creation.icosphere(4, radius=10.0)
     assert len(surface.self_intersections(ico.vertices, ico.faces)) == 0

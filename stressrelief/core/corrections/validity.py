@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: LGPL-2.1-or-later
-"""Exact-arithmetic-free but strict checks that a displaced triangle mesh is still valid.
+"""Strict checks that a displaced triangle mesh is still valid.
 
 Used by local thickening (paper §4.2, "Mesh Displacement") to accept a vertex displacement only
 when it keeps the surface an embedded, outward-oriented closed manifold. Only faces that touch a
@@ -11,20 +11,15 @@ Checks, per face touching a moved vertex:
 - not flipped: new normal · original normal > 0;
 - no fold over a shared edge: the two faces on an edge must not become anti-parallel
   (n1·n2 ≥ −0.95, unless they already were);
-- no intersection with any other face: every edge of face A is tested against face B and every
-  edge of B against A (segment–triangle by orientation predicates, strict with a small relative
-  tolerance), so contacts at shared vertices or shared edges of neighbours do not count. Two
-  non-coplanar triangles intersect iff one of these six segment tests hits; for neighbours
-  sharing a vertex the only possible crossing is through an edge opposite the shared vertex,
-  which is tested; the coplanar overlap of neighbours is the fold the edge check rejects.
+- no intersection with any other face: the exact test of :mod:`..intersections` (contacts
+  beyond a shared vertex or edge count, including touching and crossings on an edge).
 """
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from stressrelief.core.triangle_mesh import face_normals_raw as face_normals  # noqa: F401
 
-_TOL = 1e-9
+from ..intersections import self_intersections
 
 
 def _unit(a):
@@ -32,88 +27,16 @@ def _unit(a):
     return a / np.where(n > 0, n, 1.0)
 
 
-def _orient(a, b, c, d):
-    """Signed volume ×6 of tetrahedron abcd, row-wise."""
-    return np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a)
-
-
-def _segment_hits_triangle(p0, p1, a, b, c, eps):
-    """(K,) bool: segment p0–p1 crosses triangle abc strictly (orientation predicates).
-
-    The endpoints must lie strictly on opposite sides of the plane (|orient| > eps) and the
-    crossing strictly inside the three edges. An endpoint that is a vertex of the triangle has
-    orientation exactly 0, so contacts at shared vertices never count.
-    """
-    o0, o1 = _orient(a, b, c, p0), _orient(a, b, c, p1)
-    cross = ((o0 > eps) & (o1 < -eps)) | ((o0 < -eps) & (o1 > eps))
-    s1, s2, s3 = _orient(p0, p1, a, b), _orient(p0, p1, b, c), _orient(p0, p1, c, a)
-    inside = ((s1 > eps) & (s2 > eps) & (s3 > eps)) | ((s1 < -eps) & (s2 < -eps) & (s3 < -eps))
-    return cross & inside
-
-
-def _box_overlaps(lo, hi, a, b, chunk=256):
-    """(ia, ib): pairs of faces from index arrays ``a`` and ``b`` whose bounding boxes overlap
-    (``b`` in chunks: memory chunk × len(a))."""
-    ia, ib = [np.zeros(0, dtype=np.int64)], [np.zeros(0, dtype=np.int64)]
-    for b0 in range(0, len(b), chunk):  # chunks of faces, each against all of ``a``
-        bb = b[b0:b0 + chunk]
-        ov = np.all(lo[bb, None] <= hi[None, a], axis=2) & np.all(lo[None, a] <= hi[bb, None],
-                                                                  axis=2)
-        i, j = np.nonzero(ov)
-        ia.append(a[j])
-        ib.append(bb[i])
-    return np.concatenate(ia), np.concatenate(ib)
-
-
 def intersecting_faces(vertices, faces, test_faces):
-    """(F,) bool: faces involved in an intersection with one of ``test_faces`` (indices or mask)."""
-    vertices = np.asarray(vertices, dtype=np.float64)
+    """(F,) bool: faces involved in an intersection with one of ``test_faces`` (indices or mask).
+
+    The project's one self-intersection test (:func:`intersections.self_intersections`, exact),
+    limited to the pairs that hold a tested face.
+    """
     faces = np.asarray(faces, dtype=np.int64)
-    test_idx = np.flatnonzero(test_faces) if np.asarray(test_faces).dtype == bool \
-        else np.asarray(test_faces, dtype=np.int64)
     bad = np.zeros(len(faces), dtype=bool)
-    if len(test_idx) == 0:
-        return bad
-    tri = vertices[faces]
-    cen = tri.mean(axis=1)
-    rad = np.linalg.norm(tri - cen[:, None], axis=2).max(axis=1)
-    lo, hi = tri.min(axis=1), tri.max(axis=1)
-    # candidate pairs by centre distance; the few long faces (a CAD strip along a whole neck)
-    # would make that radius span the mesh, so they are paired by bounding boxes instead
-    big = rad > 4.0 * np.median(rad)
-    small = np.flatnonzero(~big)
-    ia_parts, ib_parts = [], []
-    test_small = test_idx[~big[test_idx]]
-    if len(small) and len(test_small):
-        pairs = cKDTree(cen[test_small]).sparse_distance_matrix(
-            cKDTree(cen[small]), rad[test_small].max() + rad[small].max(),
-            output_type="ndarray")
-        ia_parts.append(test_small[pairs["i"]])
-        ib_parts.append(small[pairs["j"]])
-    big_idx, big_test = np.flatnonzero(big), test_idx[big[test_idx]]
-    for a, b in ((test_idx, big_idx), (big_test, small)):  # tested x long, long tested x short
-        i, j = _box_overlaps(lo, hi, a, b)
-        ia_parts.append(i)
-        ib_parts.append(j)
-    if not ia_parts:
-        return bad
-    ia = np.concatenate(ia_parts).astype(np.int64)
-    ib = np.concatenate(ib_parts).astype(np.int64)
-    keep = ia != ib
-    keep &= np.all(lo[ia] <= hi[ib], axis=1) & np.all(lo[ib] <= hi[ia], axis=1)
-    ia, ib = ia[keep], ib[keep]
-    if len(ia) == 0:
-        return bad
-    hit = np.zeros(len(ia), dtype=bool)
-    size = np.maximum(rad[ia], rad[ib])
-    eps = 1e-10 * size ** 3  # well above rounding of a determinant of mm-sized edges
-    for first, second in ((ia, ib), (ib, ia)):
-        t1, t2 = tri[first], tri[second]
-        for k in range(3):  # the three edges of the first triangle against the second
-            hit |= _segment_hits_triangle(t1[:, k], t1[:, (k + 1) % 3], t2[:, 0], t2[:, 1],
-                                          t2[:, 2], eps)
-    bad[ia[hit]] = True
-    bad[ib[hit]] = True
+    pairs = self_intersections(vertices, faces, test_faces=test_faces)
+    bad[pairs.ravel()] = True
     return bad
 
 
