@@ -148,3 +148,46 @@ def write_report(directory, result, title="Stress Relief printability report", v
     with open(path, "w", encoding="utf-8") as f:
         f.write("\n".join(lines))
     return path
+
+
+#: Table 1 columns of the paper (section 4) as (CorrectionResult.table_row key, heading)
+TABLE1_COLUMNS = [("polygons_before", "polygons before"), ("polygons_after", "polygons after"),
+                  ("corrections", "corrections"),
+                  ("max_stress_before_mpa", "max stress before (MPa)"),
+                  ("max_stress_after_mpa", "max stress after (MPa)"),
+                  ("max_stress_change_pct", "max change (%)"),
+                  ("avg_stress_before_mpa", "avg stress before (MPa)"),
+                  ("avg_stress_after_mpa", "avg stress after (MPa)"),
+                  ("avg_stress_change_pct", "avg change (%)"),
+                  ("material_before_g", "material before (g)"),
+                  ("material_after_g", "material after (g)")]
+
+
+def table1_cell(value):
+    return f"{value:.4g}" if isinstance(value, float) else str(value if value != "" else "-")
+
+
+def write_correction_report(directory, result):
+    """``correction.md`` with the paper's Table 1 row, plus before/ and after/ analysis reports
+    (:func:`write_report`) of a ``CorrectionResult``. Returns the path of correction.md."""
+    before = write_report(os.path.join(directory, "before"), result.before,
+                          title="Before correction")
+    after = write_report(os.path.join(directory, "after"), result.after,
+                         title="After correction")
+    row = result.table_row()
+    cols = TABLE1_COLUMNS
+    lines = ["# Stress Relief correction (paper section 4, Table 1 columns)", "",
+             "| " + " | ".join(c[1] for c in cols) + " |",
+             "|" + "---|" * len(cols),
+             "| " + " | ".join(table1_cell(row.get(k, "")) for k, _ in cols) + " |", "",
+             f"Verdict: {'passes' if result.passed else 'still not printable'} "
+             f"(critical stress {row.get('critical_stress_mpa', 0):.4g} MPa). "
+             f"{result.message}", "",
+             f"Reports: [before]({os.path.relpath(before, directory)}), "
+             f"[after]({os.path.relpath(after, directory)})", ""]
+    for c in result.corrections:
+        lines.append(f"- {c.get('kind', '?')}: {c.get('description', '')}")
+    path = os.path.join(directory, "correction.md")
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write("\n".join(lines) + "\n")
+    return path

@@ -4,7 +4,13 @@ parameters and results as properties, a von Mises coloured Mesh feature, grip-si
 rest-orientation markers, and a FEM result on the tet mesh (FEM workbench result tools work).
 
 Works headless: view providers are attached only when ``FreeCAD.GuiUp``.
+
+The ``make*()`` factories add objects and leave the undo step to the caller, which wraps one
+or several of them in :func:`transaction`.
 """
+
+import contextlib
+import os
 
 import numpy as np
 
@@ -23,6 +29,84 @@ def stress_colors(values_mpa, vmax_mpa):
     f = (x - i)[:, None]
     rgb = COLOR_STOPS[i] * (1 - f) + COLOR_STOPS[i + 1] * f
     return [tuple(c) for c in rgb.tolist()]
+
+
+@contextlib.contextmanager
+def transaction(doc, title):
+    """One undo step "Stress Relief: <title>" around the block: committed when the block ends,
+    aborted (the document left exactly as it was) when it raises, Cancelled included."""
+    doc.openTransaction(f"Stress Relief: {title}")
+    try:
+        yield doc
+    except BaseException:
+        doc.abortTransaction()
+        raise
+    doc.commitTransaction()
+
+
+def safe_name(s):
+    """``s`` as a valid document object Name (letters, digits, '_'; not starting with a digit)."""
+    keep = "".join(c if c.isalnum() or c == "_" else "_" for c in s)
+    return keep if keep and not keep[0].isdigit() else "M_" + keep
+
+
+def source_names(source, default="model"):
+    """``(name base, label)`` for objects made from ``source``: a document object (its Name and
+    Label), a model path (file stem and file name) or None (``default`` twice)."""
+    if source is None:
+        return default, default
+    if isinstance(source, str | os.PathLike):
+        label = os.path.basename(os.fspath(source))
+        return safe_name(os.path.splitext(label)[0]), label
+    return source.Name, source.Label
+
+
+def make_tetmesh(doc, tm, source=None, name=None, mesh_size=None):
+    """Add a core TetMesh as a ``Fem::FemMeshObject`` ``<source>_TetMesh`` with read-only
+    properties saying where it came from (source, mesh size mm, backend, volume mm^3, smallest
+    dihedral angle). The caller opens the undo transaction."""
+    base, label = source_names(source)
+    out = convert.add_femmesh_object(doc, tm, name=name or f"{base}_TetMesh",
+                                     label=f"{label}_TetMesh")
+    q = tm.quality()
+    props = [("App::PropertyString", "SourceObject", label, "input object or file"),
+             ("App::PropertyFloat", "MeshSize", float(mesh_size or 0.0),
+              "requested mesh size in mm (0: automatic)"),
+             ("App::PropertyString", "Backend", str(tm.backend), "tetrahedralizer used"),
+             ("App::PropertyFloat", "VolumeMM3", float(tm.volume_mm3()), "tet mesh volume, mm^3"),
+             ("App::PropertyFloat", "MinDihedralDeg", float(q["min_dihedral_deg"]),
+              "smallest dihedral angle, degrees")]
+    for ptype, pname, value, tip in props:
+        _set(out, ptype, pname, "StressRelief", value, tip, read_only=True)
+    return out
+
+
+def make_corrected(doc, result, source=None, name=None):
+    """Add ``<source>_corrected`` (a Mesh feature with the corrections and stresses before and
+    after as properties) and a StressAnalysis of it. The caller opens the undo transaction.
+    Returns ``(mesh feature, analysis group)``."""
+    name = name or f"{source_names(source)[0]}_corrected"
+    row = result.table_row()
+    feat = doc.addObject("Mesh::Feature", name)
+    feat.Mesh = convert.arrays_to_mesh(result.surface.vertices, result.surface.faces)
+    props = [("App::PropertyStringList", "Corrections",
+              [f"{c.get('kind', '?')}: {c.get('description', '')}" for c in result.corrections],
+              "corrections applied (paper section 4)"),
+             ("App::PropertyString", "CorrectionCode", row.get("corrections", ""),
+              "Table 1 notation, e.g. 1t"),
+             ("App::PropertyBool", "Passed", bool(result.passed), "every case below sigma_c"),
+             ("App::PropertyFloat", "MaxStressBeforeMPa", row["max_stress_before_mpa"],
+              "max von Mises before, MPa"),
+             ("App::PropertyFloat", "MaxStressAfterMPa", row["max_stress_after_mpa"],
+              "max von Mises after, MPa"),
+             ("App::PropertyFloat", "MaterialBeforeG", row["material_before_g"], "g"),
+             ("App::PropertyFloat", "MaterialAfterG", row["material_after_g"], "g"),
+             ("App::PropertyString", "Message", result.message or "", "outcome")]
+    for ptype, pname, value, tip in props:
+        _set(feat, ptype, pname, "StressRelief", value, tip, read_only=True)
+    grp = make_stress_analysis(doc, result.after, source_label=feat.Label,
+                               name=f"{name}_StressAnalysis")
+    return feat, grp
 
 
 class StressAnalysisProxy:
@@ -67,6 +151,11 @@ def _set(obj, ptype, name, group, value, doc, read_only=False):
     setattr(obj, name, value)
     if read_only:
         obj.setEditorMode(name, 1)
+
+
+def analysis_name(source_label):
+    """Default Name of the StressAnalysis group of an object or file labelled ``source_label``."""
+    return f"{safe_name(os.path.splitext(source_label)[0])}_StressAnalysis"
 
 
 def make_stress_analysis(doc, result, source_label="", name="StressAnalysis"):

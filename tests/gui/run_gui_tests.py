@@ -7,13 +7,21 @@ Screenshots go to tests-out/gui/.
 """
 
 import os
+import sys
 import traceback
 
 import FreeCAD
 import FreeCADGui
 from PySide import QtCore
 
-import stressrelief
+# a worktree tests its own code although the Mod link points at another checkout: the
+# workbench's Initialize imports the commands only on first activation, after this
+if os.environ.get("STRESSRELIEF_CHECKOUT"):
+    sys.path.insert(0, os.environ["STRESSRELIEF_CHECKOUT"])
+    for _name in [m for m in sys.modules if m == "stressrelief" or m.startswith("stressrelief.")]:
+        del sys.modules[_name]
+
+import stressrelief  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(stressrelief.__file__)))
 OUT = os.path.join(ROOT, "tests-out", "gui")
@@ -329,6 +337,7 @@ TESTS = [v for k, v in sorted(globals().items()) if k.startswith("test_") and ca
 
 def main():
     os.makedirs(OUT, exist_ok=True)
+    print(f"GUI: testing {stressrelief.__file__}", flush=True)
     passed = failed = 0
     for t in TESTS:
         try:
