@@ -115,6 +115,7 @@ def build_parser():
     p.add_argument("--report", metavar="DIR",
                    help="write correction.md (paper Table 1 row) and before/after reports")
     p.set_defaults(func=cmd_correct)
+    _add_batch_parser(sub)
     return parser
 
 
@@ -286,6 +287,88 @@ def cmd_correct(args):
     if result.message:
         print(result.message)
     return EXIT_OK if result.passed else EXIT_PROBLEM
+
+
+def _add_batch_parser(sub):
+    p = sub.add_parser("batch", help="analyse or correct many models, on this machine or a Dask "
+                       "cluster", description="Run analyze (default) or correct on every model "
+                       "of INPUTS; each model in its own process, a fault fails only its row. "
+                       "Writes OUTDIR/<name>/, OUTDIR/summary.csv and OUTDIR/index.html. Exit 0 "
+                       "every model printable (or corrected), 1 some are not or failed.")
+    p.add_argument("inputs", nargs="+", metavar="INPUT",
+                   help="model files, folders (searched for readable models) or CSV manifests "
+                        "(columns: path, and any of name, scale, material, up, build_dir, "
+                        "lambda, orientations, grips, mesh_size, repair, body, object, mode, "
+                        "methods, max_iterations)")
+    p.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="output folder")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--analyze", dest="mode", action="store_const", const="analyze",
+                      help="printability analysis of each model (default)")
+    mode.add_argument("--correct", dest="mode", action="store_const", const="correct",
+                      help="correct each model until every load case passes")
+    p.set_defaults(mode="analyze")
+    _add_analysis_options(p)
+    p.add_argument("--mesh-size", type=_positive_float, metavar="MM",
+                   help="target tet edge length in mm (default: automatic budget)")
+    p.add_argument("--repair", action="store_true", help="rebuild bad surfaces with fTetWild")
+    p.add_argument("--methods", default="thicken", metavar="LIST",
+                   help="--correct: comma-separated correction kinds (default thicken)")
+    p.add_argument("--max-iterations", type=_positive_int, default=5, metavar="N",
+                   help="--correct: correction iterations at most (default 5)")
+    p.add_argument("--workers", type=_positive_int, metavar="N",
+                   help="start a local Dask cluster of N single-threaded worker processes "
+                        "(default: one per two cores)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="submit to the Dask cluster at ADDRESS (tcp://host:port) instead")
+    p.add_argument("--timeout", type=_positive_float, metavar="S",
+                   help="fail a model that runs longer than S seconds (default: no limit)")
+    p.add_argument("--memory-limit", type=_positive_float, metavar="MB",
+                   help="fail a model whose process exceeds MB resident (default: 80%% of the "
+                        "memory over the local workers)")
+    p.add_argument("--resume", action="store_true",
+                   help="keep complete results of an earlier run into OUTDIR; re-run the rest")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
+    p.set_defaults(func=cmd_batch)
+
+
+def batch_defaults(args):
+    """Job defaults of ``stressrelief batch`` (core.batch.collect_jobs)."""
+    return {"mode": args.mode, "repair": args.repair,
+            "methods": tuple(m.strip() for m in args.methods.split(",") if m.strip()),
+            "max_iterations": args.max_iterations,
+            "options": {"material": args.material, "lambda_": args.lambda_,
+                        "orientations": args.orientations, "grips": args.grips,
+                        "mesh_size_mm": args.mesh_size, "scale": args.scale,
+                        "build_dir": tuple(args.build_dir), "up": tuple(args.up)}}
+
+
+def cmd_batch(args):
+    from stressrelief.core import analysis, batch
+
+    defaults = batch_defaults(args)
+    analysis.check_options(analysis_options_from(defaults["options"]))
+    if args.mode == "correct":
+        stressrelief.check_methods(list(defaults["methods"]))
+    if args.workers and args.scheduler:
+        raise InputError("--workers starts a local cluster, --scheduler uses an existing one: "
+                         "give one of them", defect="option")
+    jobs = batch.collect_jobs(args.inputs, defaults)
+    rows = batch.run_batch(jobs, args.output, workers=args.workers, scheduler=args.scheduler,
+                           timeout_s=args.timeout, memory_limit_mb=args.memory_limit,
+                           resume=args.resume, stream=None if args.quiet else sys.stderr)
+    failed = sum(r["status"] != "ok" for r in rows)
+    weak = sum(r["status"] == "ok" and r["verdict"] in ("NOT printable", "still NOT printable")
+               for r in rows)
+    print(f"{len(rows)} models: {len(rows) - failed - weak} fine, {weak} not printable, "
+          f"{failed} failed; {os.path.join(args.output, 'index.html')}")
+    return EXIT_OK if not failed and not weak else EXIT_PROBLEM
+
+
+def analysis_options_from(options):
+    from stressrelief.core.analysis import AnalysisOptions
+
+    return AnalysisOptions(**options)
 
 
 def main(argv=None):

@@ -19,10 +19,12 @@ say() { printf 'setup: %s\n' "$*" >&2; }
 # --- Debian packages ---------------------------------------------------------------------------
 # libopenblas0-pthread: without it Debian's reference BLAS makes CHOLMOD ~3x slower
 # python3-lxml and networkx (pip, below): what trimesh needs to read and write 3MF
+# python3-distributed: Dask for `stressrelief batch` (Debian's 2022.12, built on Debian's numpy)
 APT_PKGS=(freecad calculix-ccx libsuitesparse-dev libopenblas0-pthread python3-dev python3-pip
           python3-numpy python3-scipy python3-pil python3-lxml cython3 python3-setuptools
-          python3-wheel)
-[ "$WANT_TEST" = 1 ] && APT_PKGS+=(python3-pytest xvfb xauth)
+          python3-wheel python3-distributed)
+# chromium: the batch summary page is tested in a real headless browser
+[ "$WANT_TEST" = 1 ] && APT_PKGS+=(python3-pytest xvfb xauth chromium)
 missing=()
 for p in "${APT_PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

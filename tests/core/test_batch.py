@@ -1,0 +1,353 @@
+# SPDX-License-Identifier: LGPL-2.1-or-later
+"""``stressrelief batch`` (issue 18): a library of shared models on a local Dask cluster and on
+a real dask-scheduler, faults that stay local, --resume, the summary page in chromium.
+
+The library: six shared models decimated to 600 faces (fast_simplification, deterministic), each
+at two sizes (60 and 90 mm longest side), plus two bad files; one rest orientation, no grips,
+a coarse mesh, so a model analyses in a few seconds.
+"""
+
+import json
+import os
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from tests.conftest import MODELS_DIR, ROOT
+
+pytest.importorskip("distributed")
+
+BIN = os.path.join(ROOT, "bin", "stressrelief")
+PY = "/usr/bin/python3"
+MODELS = ("bob", "spot", "fertility", "bunny", "blub", "dragon")
+SIZES_MM = (60.0, 90.0)
+OPTIONS = ["--orientations", "1", "--grips", "0", "--mesh-size", "10"]
+#: rows given sigma_c = 0.001 x yield (0.0495 MPa for PLA), so that some are not printable
+WEAK = {"bob_90mm": 0.001, "dragon_90mm": 0.001}
+#: columns that depend on the run, not on the model
+RUN_DEPENDENT = ("time_s",)
+SUMMARY_NUMBERS = ("max_stress_mpa", "critical_stress_mpa", "max_stress_ratio",
+                   "material_before_g", "mesh_tets", "mesh_dofs")
+
+
+def _library(root):
+    import fast_simplification
+    import trimesh
+
+    os.makedirs(root, exist_ok=True)
+    lines = ["path,name,scale,lambda"]
+    for m in MODELS:
+        src = os.path.join(MODELS_DIR, f"{m}.stl")
+        if not os.path.exists(src):
+            pytest.skip(f"shared model not available: {src}")
+        t = trimesh.load(src)
+        v, f = fast_simplification.simplify(t.vertices, t.faces, target_count=600)
+        trimesh.Trimesh(v, f).export(os.path.join(root, f"{m}.stl"))
+        for size in SIZES_MM:
+            lam = WEAK.get(f"{m}_{size:g}mm", 0.2)
+            lines.append(f"{m}.stl,{m}_{size:g}mm,{size / float(np.ptp(v, axis=0).max())!r},"
+                         f"{lam!r}")
+    with open(os.path.join(root, "garbage.stl"), "w") as fh:
+        fh.write("this is not a mesh\n")
+    box = trimesh.creation.box((20, 20, 20))
+    trimesh.Trimesh(box.vertices, box.faces[:-2]).export(os.path.join(root, "open_box.stl"))
+    lines += ["garbage.stl,garbage,1.0,", "open_box.stl,open_box,1.0,"]
+    with open(os.path.join(root, "library.csv"), "w") as fh:
+        fh.write("\n".join(lines) + "\n")
+    return os.path.join(root, "library.csv")
+
+
+def _env():
+    env = dict(os.environ)
+    env["PYTHONPATH"] = ROOT
+    return env
+
+
+def _batch(args, timeout=600, wait=True):
+    """Run ``stressrelief batch ARGS`` (the CLI, FreeCAD's Python); killed whatever happens."""
+    proc = subprocess.Popen([PY, BIN, "batch", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=_env(),
+                            start_new_session=True)
+    if not wait:
+        return proc
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    finally:
+        _kill(proc)
+    return proc.returncode, out, err
+
+
+def _kill(proc):
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait()
+
+
+def _rows(outdir):
+    from stressrelief.core.batch_summary import read_summary_csv
+
+    return {r["name"]: r for r in read_summary_csv(os.path.join(outdir, "summary.csv"))}
+
+
+def _comparable(rows):
+    return {name: {k: v for k, v in r.items() if k not in RUN_DEPENDENT}
+            for name, r in rows.items()}
+
+
+@pytest.fixture(scope="module")
+def library(tmp_path_factory):
+    return _library(str(tmp_path_factory.mktemp("library")))
+
+
+@pytest.fixture(scope="module")
+def local_run(library, tmp_path_factory):
+    outdir = str(tmp_path_factory.mktemp("local") / "out")
+    t0 = time.monotonic()
+    rc, out, err = _batch([library, "-o", outdir, "--workers", "2", *OPTIONS])
+    return outdir, rc, out, err, time.monotonic() - t0
+
+
+@pytest.mark.slow
+def test_library_batch_matches_single_analyses(library, local_run, tmp_path):
+    from stressrelief import cli
+
+    outdir, rc, out, err, wall = local_run
+    rows = _rows(outdir)
+    assert rc == cli.EXIT_PROBLEM, err  # two failed rows
+    assert len(rows) == 2 * len(MODELS) + 2
+    assert re.search(r"\[14/14\] .* ETA 0:00", err), err
+    assert "on LocalCluster of 2 single-threaded workers" in err
+    # the bad files: one-line reasons naming the defect
+    assert rows["garbage"]["status"] == "failed"
+    assert "No triangles found" in rows["garbage"]["error"]
+    assert rows["open_box"]["status"] == "failed"
+    assert "not watertight" in rows["open_box"]["error"]
+    for name in ("garbage", "open_box"):
+        assert "\n" not in rows[name]["error"] and len(rows[name]["error"]) < 300
+        assert not os.path.exists(os.path.join(outdir, name, "analysis.json"))
+    base = os.path.dirname(library)
+    good = [n for n in rows if rows[n]["status"] == "ok"]
+    assert len(good) == 12
+    for name in good:  # every good row = a single `stressrelief analyze` of the same file
+        row = rows[name]
+        stored = json.load(open(os.path.join(outdir, name, "result.json")))
+        assert stored["freecad_imported"] is False  # the model process is FreeCAD-free
+        path = os.path.join(base, name.rsplit("_", 1)[0] + ".stl")
+        single = str(tmp_path / f"{name}.json")
+        code = cli.main(["analyze", path, "--scale", repr(row["scale"]), *OPTIONS,
+                         "--lambda", repr(WEAK.get(name, 0.2)), "--json", single, "--quiet"])
+        assert code == (cli.EXIT_OK if row["verdict"] == "printable" else cli.EXIT_PROBLEM)
+        ref = json.load(open(single))
+        assert row["max_stress_mpa"] == pytest.approx(ref["max_von_mises_mpa"], rel=1e-9)
+        assert row["critical_stress_mpa"] == pytest.approx(ref["critical_stress_mpa"], rel=1e-9)
+        assert row["material_before_g"] == pytest.approx(ref["model"]["mass_g"], rel=1e-9)
+        assert (row["mesh_tets"], row["mesh_dofs"]) == (ref["mesh"]["tets"], ref["mesh"]["dofs"])
+        batch_json = json.load(open(os.path.join(outdir, name, "analysis.json")))
+        for a, b in zip(batch_json["load_cases"], ref["load_cases"]):
+            assert a["id"] == b["id"]
+            assert a["max_von_mises_mpa"] == pytest.approx(b["max_von_mises_mpa"], rel=1e-9)
+        assert os.path.exists(os.path.join(outdir, name, "report", "report.md"))
+    assert sorted(n for n in good if rows[n]["verdict"] == "NOT printable") == sorted(WEAK)
+    for name in WEAK:
+        assert rows[name]["max_stress_ratio"] > 1 and rows[name]["failing_case"]
+    # the same model at 1.5x the size: same mesh topology class, different stress and mass
+    m60, m90 = rows["bob_60mm"], rows["bob_90mm"]
+    assert m90["material_before_g"] / m60["material_before_g"] == pytest.approx(1.5 ** 3,
+                                                                                rel=1e-6)
+    print(f"local batch of 14 on 2 workers: {wall:.1f} s")
+
+
+def _wait_for_child(model_dir, proc, timeout=300):
+    """pid of the model process running in ``model_dir`` (from running.json)."""
+    path = os.path.join(model_dir, "running.json")
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        assert proc.poll() is None, proc.communicate()
+        try:
+            with open(path) as fh:
+                info = json.load(fh)
+            if "child_pid" in info:
+                return info["child_pid"]
+        except (OSError, ValueError):
+            pass
+        time.sleep(0.1)
+    raise AssertionError(f"no model process appeared in {model_dir}")
+
+
+@pytest.mark.slow
+def test_killed_and_hung_models_fail_alone_and_resume_completes_them(library, local_run,
+                                                                       tmp_path):
+    """A model process SIGKILLed mid-run and one that hangs (SIGSTOP) past --timeout each give
+    one failed row; the others finish; --resume re-runs only those two, and the summary then
+    equals the uninterrupted run's."""
+    names = ("bunny_60mm", "dragon_60mm", "bob_60mm", "fertility_60mm")
+    with open(library) as fh:
+        lines = fh.read().splitlines()
+    manifest = os.path.join(os.path.dirname(library), "four.csv")  # same files as the library
+    with open(manifest, "w") as fh:
+        fh.write("\n".join([lines[0]] + [ln for ln in lines if ln.split(",")[1] in names]))
+    outdir = str(tmp_path / "out")
+    proc = _batch([manifest, "-o", outdir, "--workers", "2", "--timeout", "40", *OPTIONS],
+                  wait=False)
+    try:
+        killed = _wait_for_child(os.path.join(outdir, names[0]), proc)
+        os.kill(killed, signal.SIGKILL)
+        hung = _wait_for_child(os.path.join(outdir, names[1]), proc)
+        os.kill(hung, signal.SIGSTOP)
+        out, err = proc.communicate(timeout=400)
+    finally:
+        _kill(proc)
+    rows = _rows(outdir)
+    assert len(rows) == 4 and rows[names[0]]["status"] == "failed"
+    assert rows[names[0]]["error"] == "model process killed by SIGKILL"
+    assert rows[names[1]]["status"] == "failed"
+    assert rows[names[1]]["error"] == "timed out after 40 s (--timeout)"
+    assert [rows[n]["status"] for n in names[2:]] == ["ok", "ok"]
+    with pytest.raises(ProcessLookupError):  # the hung process was killed, not left behind
+        os.kill(hung, 0)
+    kept_mtime = os.path.getmtime(os.path.join(outdir, names[2], "result.json"))
+
+    rc, out, err = _batch([manifest, "-o", outdir, "--workers", "2", "--resume", *OPTIONS])
+    assert rc == 0, err
+    assert err.count("(kept)") == 2 and "batch: 2 model(s)" in err, err
+    assert os.path.getmtime(os.path.join(outdir, names[2], "result.json")) == kept_mtime
+    resumed = _comparable(_rows(outdir))
+    reference = _comparable(_rows(local_run[0]))
+    assert resumed == {n: reference[n] for n in names}
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_real_scheduler_with_two_workers_gives_the_same_summary(library, local_run, tmp_path):
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    procs = []
+    try:
+        procs.append(subprocess.Popen(
+            ["/usr/bin/dask-scheduler", "--host", "127.0.0.1", "--port", str(port),
+             "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            env=_env(), start_new_session=True))
+        for k in range(2):
+            procs.append(subprocess.Popen(
+                ["/usr/bin/dask-worker", address, "--nthreads", "1", "--host", "127.0.0.1",
+                 "--no-dashboard", "--name", f"w{k}", "--memory-limit", "0"],
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=_env(),
+                start_new_session=True))
+        _wait_workers(address, 2)
+        outdir = str(tmp_path / "out")
+        rc, out, err = _batch([library, "-o", outdir, "--scheduler", address, *OPTIONS])
+    finally:
+        for p in procs:
+            _kill(p)
+    assert f"on {address}" in err, err
+    assert rc == 1, err
+    assert _comparable(_rows(outdir)) == _comparable(_rows(local_run[0]))
+
+
+def _wait_workers(address, n, timeout=120):
+    from distributed import Client
+
+    with Client(address, timeout="60s") as client:
+        client.wait_for_workers(n, timeout=timeout)
+
+
+@pytest.mark.slow
+def test_summary_page_sorts_and_shows_thumbnails_in_chromium(local_run, tmp_path):
+    chromium = shutil.which("chromium")
+    if chromium is None:
+        pytest.skip("chromium not installed (tools/setup.sh --test installs it)")
+    outdir = local_run[0]
+    page = f"file://{os.path.join(outdir, 'index.html')}"
+    shot_dir = os.path.join(ROOT, "tests-out", "batch")
+    os.makedirs(shot_dir, exist_ok=True)
+    base = [chromium, "--headless", "--no-sandbox", "--disable-gpu",
+            f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=5000"]
+    dom = subprocess.run(base + ["--dump-dom", page + "#sort=-max_stress_ratio"],
+                         capture_output=True, text=True, timeout=120).stdout
+    assert 'data-thumbs-loaded="12"' in dom, dom[:2000]
+    body = dom.split("<tbody>")[1].split("</tbody>")[0]
+    assert 'class="desc"' in dom
+    names = re.findall(r'<tr class="[^"]*"><td data-v="([^"]+)">', body)
+    rows = _rows(outdir)
+    expected = sorted((n for n in rows if rows[n]["status"] == "ok"),
+                      key=lambda n: -rows[n]["max_stress_ratio"])
+    assert names[:12] == expected
+    assert set(names[12:]) == {"garbage", "open_box"}
+    dom_name = subprocess.run(base + ["--dump-dom", page + "#sort=name"], capture_output=True,
+                              text=True, timeout=120).stdout
+    names = re.findall(r'<tr class="[^"]*"><td data-v="([^"]+)">',
+                       dom_name.split("<tbody>")[1])
+    assert names == sorted(rows, key=str.lower)
+    shot = os.path.join(shot_dir, "index.png")
+    if os.path.exists(shot):
+        os.remove(shot)
+    subprocess.run(base + ["--window-size=1600,1000", f"--screenshot={shot}",
+                           page + "#sort=-max_stress_ratio"], capture_output=True, timeout=120)
+    from PIL import Image
+
+    with Image.open(shot) as img:
+        px = np.asarray(img.convert("RGB"))
+    assert px.shape[:2] == (1000, 1600)
+    assert len(np.unique(px.reshape(-1, 3), axis=0)) > 50  # thumbnails in colour, not blank
+
+
+def test_collect_jobs_names_and_manifest(tmp_path):
+    """Folders are searched for readable formats; repeated stems get their scale; manifest
+    cells override the defaults; a bad manifest is a one-line InputError."""
+    from stressrelief.core import batch
+    from stressrelief.core.errors import InputError
+
+    (tmp_path / "lib" / "sub").mkdir(parents=True)
+    for p in ("lib/a.stl", "lib/sub/b.OBJ", "lib/notes.txt", "lib/sub/c.step"):
+        (tmp_path / p).write_text("x")
+    jobs = batch.collect_jobs([str(tmp_path / "lib")], {"options": {"scale": 2.0}})
+    assert [os.path.basename(j.path) for j in jobs] == ["a.stl", "b.OBJ", "c.step"]
+    assert [j.name for j in jobs] == ["a", "b", "c"]
+    (tmp_path / "m.csv").write_text("path,scale,material,up,grips\nlib/a.stl,3,PETG,0;1;0,0\n"
+                                    "lib/a.stl,4,,,\nlib/a.stl,4,,,\n")
+    jobs = batch.collect_jobs([str(tmp_path / "m.csv")],
+                              {"options": {"scale": 1.0, "material": "PLA", "grips": 5}})
+    assert [j.name for j in jobs] == ["a_x3", "a_x4", "a_x4-2"]
+    assert jobs[0].options == {"scale": 3.0, "material": "PETG", "up": (0.0, 1.0, 0.0),
+                               "grips": 0}
+    assert jobs[1].options == {"scale": 4.0, "material": "PLA", "grips": 5}
+    assert jobs[1].signature() == jobs[2].signature() != jobs[0].signature()
+    (tmp_path / "bad.csv").write_text("file,scale\na.stl,1\n")
+    with pytest.raises(InputError, match="'path' column"):
+        batch.collect_jobs([str(tmp_path / "bad.csv")])
+    (tmp_path / "bad2.csv").write_text("path,colour\na.stl,red\n")
+    with pytest.raises(InputError, match="unknown column"):
+        batch.collect_jobs([str(tmp_path / "bad2.csv")])
+
+
+def test_supervise_enforces_timeout_and_memory_limit(tmp_path):
+    """The supervisor's limits, on plain child processes (no model needed)."""
+    from stressrelief.core import batch
+
+    t0 = time.monotonic()
+    rc, reason, _ = batch.supervise([sys.executable, "-c", "import time; time.sleep(60)"], 1.0,
+                                    None, str(tmp_path / "a.log"))
+    assert reason == "timed out after 1 s (--timeout)" and rc == -signal.SIGKILL
+    assert time.monotonic() - t0 < 10
+    rc, reason, _ = batch.supervise(
+        [sys.executable, "-c", "import time; b = bytearray(400 << 20); b[::4096] = b'x' * "
+         "len(b[::4096]); time.sleep(60)"], 60.0, 200, str(tmp_path / "b.log"))
+    assert reason == "exceeded the memory limit of 200 MB (--memory-limit)"
+    rc, reason, last = batch.supervise([sys.executable, "-c", "raise SystemExit('boom')"],
+                                       10.0, None, str(tmp_path / "c.log"))
+    assert (rc, reason, last) == (1, None, "boom")
