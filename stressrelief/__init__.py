@@ -290,3 +290,34 @@ def correct(obj_or_path, methods=("thicken",), max_iterations=5, material="PLA",
 
     result = _with_progress(progress, work, "Correct automatically")
     return add_correction(result, _target_doc(obj_or_path, doc), source=obj_or_path)
+
+
+def batch(paths, outdir, correct=False, workers=None, scheduler=None, timeout=None,
+          memory_limit=None, resume=False, methods=("thicken",), max_iterations=5,
+          material="PLA", lambda_=0.2, orientations=3, grips=5, mesh_size=None, scale=1.0,
+          build_dir=(0.0, 0.0, 1.0), up=(0.0, 0.0, 1.0), repair=False, progress=True):
+    """Analyse (or ``correct``) every model of ``paths`` (files, folders, CSV manifests) like
+    ``stressrelief batch``: each model in its own process on a Dask LocalCluster of ``workers``
+    single-threaded processes, or on the cluster at ``scheduler`` (``tcp://host:port``).
+
+    ``timeout`` (s) and ``memory_limit`` (MB) fail one model, not the batch; ``resume`` keeps
+    complete results already in ``outdir``. Writes ``outdir/<name>/``, ``summary.csv`` and
+    ``index.html``; ``progress``: lines with an ETA on stderr. Returns the summary rows (dicts:
+    name, status, verdict, max_stress_mpa, critical_stress_mpa, failing_case, error, ...).
+    Nothing is added to any document."""
+    import sys
+
+    from stressrelief.core import batch as batch_core
+
+    defaults = {"mode": "correct" if correct else "analyze", "repair": bool(repair),
+                "methods": tuple(methods), "max_iterations": int(max_iterations),
+                "options": {"material": material, "lambda_": lambda_,
+                            "orientations": orientations, "grips": grips,
+                            "mesh_size_mm": mesh_size, "scale": scale,
+                            "build_dir": tuple(build_dir), "up": tuple(up)}}
+    paths = [os.fspath(p) for p in ([paths] if is_path(paths) else paths)]
+    batch_core.check_defaults(defaults)
+    jobs = batch_core.collect_jobs(paths, defaults)
+    return batch_core.run_batch(jobs, os.fspath(outdir), workers=workers, scheduler=scheduler,
+                                timeout_s=timeout, memory_limit_mb=memory_limit, resume=resume,
+                                stream=sys.stderr if progress else None)

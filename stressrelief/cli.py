@@ -344,12 +344,10 @@ def batch_defaults(args):
 
 
 def cmd_batch(args):
-    from stressrelief.core import analysis, batch
+    from stressrelief.core import batch
 
     defaults = batch_defaults(args)
-    analysis.check_options(analysis_options_from(defaults["options"]))
-    if args.mode == "correct":
-        stressrelief.check_methods(list(defaults["methods"]))
+    batch.check_defaults(defaults)
     if args.workers and args.scheduler:
         raise InputError("--workers starts a local cluster, --scheduler uses an existing one: "
                          "give one of them", defect="option")
@@ -363,12 +361,6 @@ def cmd_batch(args):
     print(f"{len(rows)} models: {len(rows) - failed - weak} fine, {weak} not printable, "
           f"{failed} failed; {os.path.join(args.output, 'index.html')}")
     return EXIT_OK if not failed and not weak else EXIT_PROBLEM
-
-
-def analysis_options_from(options):
-    from stressrelief.core.analysis import AnalysisOptions
-
-    return AnalysisOptions(**options)
 
 
 def main(argv=None):

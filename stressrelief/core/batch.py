@@ -143,6 +143,15 @@ def _default_job(path, defaults):
                max_iterations=int(d.get("max_iterations", 5)))
 
 
+def check_defaults(defaults):
+    """InputError on a bad material, lambda or correction method before any model runs."""
+    from stressrelief.core import analysis
+
+    analysis.check_options(analysis.AnalysisOptions(**dict(defaults.get("options", {}))))
+    if defaults.get("mode") == "correct":
+        stressrelief.check_methods(list(defaults.get("methods", ())))
+
+
 def collect_jobs(inputs, defaults=None):
     """Jobs for INPUTS: model files (any name: a bad one becomes a failed row), folders
     (searched recursively for :data:`READABLE_EXTENSIONS`, sorted) and ``.csv`` manifests.
@@ -280,7 +289,7 @@ def run_model(job, model_dir, surface_npz=None):
         result.surface.to_trimesh().export(os.path.join(tmp, corrected))
         data = result.to_json()
         data.update(model=os.path.abspath(job.path), output=corrected)
-        stressrelief.write_correction_report(os.path.join(tmp, "report"), result)
+        report.write_correction_report(os.path.join(tmp, "report"), result)
         final = result.after
         overview = os.path.join(tmp, "report", "after", "stress_max_over_cases.png")
         json_name = "correction.json"
@@ -716,9 +725,7 @@ def run_batch(jobs, outdir, workers=None, scheduler=None, timeout_s=None, memory
                 try:
                     row = fut.result()
                 except Exception as exc:  # worker died (KilledWorker) or the task itself broke
-                    row = finish_row(job, outdir, {
-                        **_failed_row(f"worker died: {type(exc).__name__}: {_one_line(exc)}"
-                                      [:300])})
+                    row = finish_row(job, outdir, _failed_row(_task_error(exc)))
                 fut.release()
                 rows[job.name] = row
                 progress(row)
@@ -732,6 +739,15 @@ def run_batch(jobs, outdir, workers=None, scheduler=None, timeout_s=None, memory
                 cluster.close()
     publish()
     return [rows[j.name] for j in jobs]
+
+
+def _task_error(exc):
+    """One line for a task that returned no row: its worker died, or the task itself broke."""
+    from distributed import KilledWorker
+
+    if isinstance(exc, KilledWorker):
+        return "the Dask worker process died while running this model (KilledWorker)"
+    return f"task failed: {type(exc).__name__}: {_one_line(exc)}"[:300]
 
 
 def _pending_row(job):

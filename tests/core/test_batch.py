@@ -187,40 +187,47 @@ def _wait_for_child(model_dir, proc, timeout=300):
 @pytest.mark.slow
 def test_killed_and_hung_models_fail_alone_and_resume_completes_them(library, local_run,
                                                                        tmp_path):
-    """A model process SIGKILLed mid-run and one that hangs (SIGSTOP) past --timeout each give
-    one failed row; the others finish; --resume re-runs only those two, and the summary then
-    equals the uninterrupted run's."""
-    names = ("bunny_60mm", "dragon_60mm", "bob_60mm", "fertility_60mm")
+    """A model process SIGKILLed mid-run, one that hangs (SIGSTOP) past --timeout and a Dask
+    worker SIGKILLed while it runs a model each give one failed row; the others finish;
+    --resume re-runs only those three, and the summary then equals the uninterrupted run's."""
+    names = ("bunny_60mm", "dragon_60mm", "spot_60mm", "bob_60mm", "fertility_60mm")
     with open(library) as fh:
         lines = fh.read().splitlines()
-    manifest = os.path.join(os.path.dirname(library), "four.csv")  # same files as the library
+    manifest = os.path.join(os.path.dirname(library), "five.csv")  # same files as the library
     with open(manifest, "w") as fh:
-        fh.write("\n".join([lines[0]] + [ln for ln in lines if ln.split(",")[1] in names]))
+        by_name = {ln.split(",")[1]: ln for ln in lines[1:]}
+        fh.write("\n".join([lines[0]] + [by_name[n] for n in names]))  # run in this order
     outdir = str(tmp_path / "out")
-    proc = _batch([manifest, "-o", outdir, "--workers", "2", "--timeout", "40", *OPTIONS],
+    proc = _batch([manifest, "-o", outdir, "--workers", "2", "--timeout", "30", *OPTIONS],
                   wait=False)
     try:
         killed = _wait_for_child(os.path.join(outdir, names[0]), proc)
         os.kill(killed, signal.SIGKILL)
         hung = _wait_for_child(os.path.join(outdir, names[1]), proc)
         os.kill(hung, signal.SIGSTOP)
+        orphan = _wait_for_child(os.path.join(outdir, names[2]), proc)
+        with open(os.path.join(outdir, names[2], "running.json")) as fh:
+            os.kill(json.load(fh)["worker_pid"], signal.SIGKILL)
         out, err = proc.communicate(timeout=400)
     finally:
         _kill(proc)
     rows = _rows(outdir)
-    assert len(rows) == 4 and rows[names[0]]["status"] == "failed"
+    assert len(rows) == 5 and rows[names[0]]["status"] == "failed"
     assert rows[names[0]]["error"] == "model process killed by SIGKILL"
     assert rows[names[1]]["status"] == "failed"
-    assert rows[names[1]]["error"] == "timed out after 40 s (--timeout)"
-    assert [rows[n]["status"] for n in names[2:]] == ["ok", "ok"]
-    with pytest.raises(ProcessLookupError):  # the hung process was killed, not left behind
-        os.kill(hung, 0)
-    kept_mtime = os.path.getmtime(os.path.join(outdir, names[2], "result.json"))
+    assert rows[names[1]]["error"] == "timed out after 30 s (--timeout)"
+    assert rows[names[2]]["error"] == ("the Dask worker process died while running this "
+                                       "model (KilledWorker)")
+    assert [rows[n]["status"] for n in names[3:]] == ["ok", "ok"]
+    for pid in (hung, orphan):  # killed, not left behind
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+    kept_mtime = os.path.getmtime(os.path.join(outdir, names[3], "result.json"))
 
     rc, out, err = _batch([manifest, "-o", outdir, "--workers", "2", "--resume", *OPTIONS])
     assert rc == 0, err
-    assert err.count("(kept)") == 2 and "batch: 2 model(s)" in err, err
-    assert os.path.getmtime(os.path.join(outdir, names[2], "result.json")) == kept_mtime
+    assert err.count("(kept)") == 2 and "batch: 3 model(s)" in err, err
+    assert os.path.getmtime(os.path.join(outdir, names[3], "result.json")) == kept_mtime
     resumed = _comparable(_rows(outdir))
     reference = _comparable(_rows(local_run[0]))
     assert resumed == {n: reference[n] for n in names}
@@ -351,3 +358,52 @@ def test_supervise_enforces_timeout_and_memory_limit(tmp_path):
     rc, reason, last = batch.supervise([sys.executable, "-c", "raise SystemExit('boom')"],
                                        10.0, None, str(tmp_path / "c.log"))
     assert (rc, reason, last) == (1, None, "boom")
+
+
+@pytest.mark.slow
+def test_macro_batch_corrects_an_fcstd_object_like_a_single_run(tmp_path):
+    """``stressrelief.batch(..., correct=True)`` on an FCStd object (converted in FreeCAD's
+    Python first, as STEP/IGES are; the model process stays FreeCAD-free) gives the row of a
+    single ``stressrelief correct`` of the same file; a bad option fails before any model."""
+    import stressrelief
+    from stressrelief.core.errors import InputError
+    from tests.core.test_cli import _freecad
+
+    doc = tmp_path / "d.FCStd"
+    _freecad("""
+        d = FreeCAD.newDocument("d")
+        b = d.addObject("Part::Box", "Block"); b.Length = 15
+        s = d.addObject("Part::Sphere", "Ball"); s.Placement.Base = FreeCAD.Vector(50, 0, 0)
+        d.recompute(); d.saveAs({p!r})
+        """, p=str(doc))
+    manifest = tmp_path / "cad.csv"
+    manifest.write_text("path,object,scale\nd.FCStd,Block,2\n")
+    opts = {"orientations": 1, "grips": 0, "mesh_size": 4.0}
+    rows = stressrelief.batch([manifest], tmp_path / "out", correct=True, workers=1,
+                              progress=False, **opts)
+    assert [r["name"] for r in rows] == ["d"]
+    for row, path, extra in ((rows[0], doc, ["--scale", "2", "--object", "Block"]),):
+        assert row["status"] == "ok", row
+        assert row["freecad_imported"] is False
+        single = tmp_path / f"{row['name']}.json"
+        r = subprocess.run([PY, BIN, "correct", str(path), "-o", str(tmp_path / "s.stl"),
+                            "--orientations", "1", "--grips", "0", "--mesh-size", "4",
+                            "--json", str(single), *extra], capture_output=True, text=True,
+                           env=_env(), timeout=300)
+        assert r.returncode == 0, r.stderr
+        ref = json.loads(single.read_text())
+        assert row["verdict"] == "passes" and row["corrections"] == "none"
+        assert row["max_stress_mpa"] == pytest.approx(ref["after"]["max_von_mises_mpa"],
+                                                      rel=1e-9)
+        assert row["material_after_g"] == pytest.approx(ref["table"]["material_after_g"],
+                                                        rel=1e-9)
+        out = tmp_path / "out" / row["name"]
+        assert (out / "correction.json").exists() and (out / "report" / "correction.md").exists()
+        import trimesh
+
+        fixed = trimesh.load(out / row["outputs"][-1])
+        assert fixed.is_watertight
+        assert fixed.volume * 1.24e-3 == pytest.approx(row["material_after_g"], rel=1e-3)
+    with pytest.raises(InputError, match="unknown correction method"):
+        stressrelief.batch([manifest], tmp_path / "out2", correct=True, methods=("glue",))
+    assert not os.path.exists(tmp_path / "out2")
