@@ -315,6 +315,32 @@ def visual_impact(o_s, strut_volume, part_volume):
     return W_VISUAL * np.asarray(o_s) * np.asarray(strut_volume) / float(part_volume)
 
 
+def diameters_between(state, p1, p2, min_feature_mm=None):
+    """Eq. 11 diameters (mm) of struts with ends ``p1``, ``p2`` (C,3) on ``state``'s surface,
+    plus σ_m, ν_s and the geodesic rows of :func:`medial_path_stress`. ``min_feature_mm``: the
+    floor (default: the analysed material's ``min_feature_mm``)."""
+    from scipy.spatial import cKDTree
+
+    p1, p2 = np.atleast_2d(p1).astype(np.float64), np.atleast_2d(p2).astype(np.float64)
+    inner = state.medial(interior=True)
+    case = state.worst_case
+    tree = cKDTree(np.asarray(state.surface.vertices))
+    _, va = tree.query(p1)
+    _, vb = tree.query(p2)
+    ma, mb = inner.surface_nearest[va], inner.surface_nearest[vb]
+    medial_tree = cKDTree(inner.points)
+    ma = np.where(ma >= 0, ma, medial_tree.query(p1)[1])
+    mb = np.where(mb >= 0, mb, medial_tree.query(p2)[1])
+    # a case failing on layer tension: medial (von Mises) stresses scaled to its ratio
+    ratio, _ = state.overstress(case)
+    scale = max(1.0, ratio * state.critical_stress_mpa / max(case.max_von_mises_mpa, 1e-300))
+    sigma_m, t_m, nu, dist, ia, ib = medial_path_stress(inner, ma, mb, scale)
+    if min_feature_mm is None:
+        min_feature_mm = getattr(state.analysis.material, "min_feature_mm", 1.2)
+    diameter = strut_diameter(t_m, sigma_m, state.critical_stress_mpa, min_feature_mm)
+    return diameter, sigma_m, nu, dist, ia, ib
+
+
 class StrutCorrection(Correction):
     """Struts (paper §4.3): proposes the ``n_reanalysed`` candidates of lowest estimated γ among
     those whose ends move relative to each other by at least ``RELATIVE_MOTION_SHARE`` of the
@@ -381,21 +407,8 @@ class StrutCorrection(Correction):
         source = np.concatenate([source, np.ones(int(hit.sum()), dtype=np.int64)])
         if not len(p1):
             return empty
-        # diameter from the interior medial path (eq. 11)
-        _, va = tree.query(p1)
-        _, vb = tree.query(p2)
-        ma, mb = inner.surface_nearest[va], inner.surface_nearest[vb]
-        fallback_a = cKDTree(inner.points).query(p1)[1]
-        fallback_b = cKDTree(inner.points).query(p2)[1]
-        ma, mb = np.where(ma >= 0, ma, fallback_a), np.where(mb >= 0, mb, fallback_b)
-        # a case failing on layer tension: medial (von Mises) stresses scaled to its ratio
-        ratio, _ = state.overstress(case)
-        scale = max(1.0, ratio * state.critical_stress_mpa / max(case.max_von_mises_mpa, 1e-300))
-        sigma_m, t_m, nu, dist, ia, ib = medial_path_stress(inner, ma, mb, scale)
-        min_feature = self.min_feature_mm
-        if min_feature is None:
-            min_feature = getattr(result.material, "min_feature_mm", 1.2)
-        diameter = strut_diameter(t_m, sigma_m, state.critical_stress_mpa, min_feature)
+        diameter, sigma_m, nu, dist, ia, ib = diameters_between(state, p1, p2,
+                                                                self.min_feature_mm)
         floors = [(np.asarray(o.normal, float), float(o.offset_mm)) for o in result.orientations]
         grips = list(result.grips or [])
         fingers = (np.array([[g.p1, g.p2] for g in grips]).reshape(-1, 2, 3),
