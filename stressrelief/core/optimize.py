@@ -369,6 +369,9 @@ def correct(surface, options=None, methods=("thicken",), max_iterations=5,
         for k, (pl, cand) in enumerate(proposals):  # loop over a handful of candidates
             report(progress, "correct: evaluate", frac0 + k / max(len(proposals), 1)
                    / (max_iterations + 1))
+            if cand.info.get("dropped"):  # measured short of its target: not what it says
+                log.append({**cand.summary(), "skipped": f"dropped: {cand.info['dropped']}"})
+                continue
             if added + cand.added_volume_mm3 > v_budget:
                 log.append({**cand.summary(), "skipped": "added volume over the limit"})
                 continue

@@ -365,3 +365,220 @@ def test_intersection_with_a_long_face_is_found():
     v2[3 * 150 + 2, 2] = 2.0          # apex of small face 150 pokes through the strip
     hit = validity.intersecting_faces(v2, f, [150])
     assert hit[150] and hit[200] and hit.sum() == 2
+
+
+# ---------------------------------------------------------------- thickening by construction
+
+def test_round_union_is_a_circular_fillet_of_radius_r_between_perpendicular_planes():
+    from stressrelief.core.corrections import offset_solid
+
+    r = 2.0
+    # planes x = 0 and y = 0 (a = x, b = y distances): the zero set in the corner is the circle
+    # of radius r round (r, r), tangent to both planes at distance r from the corner
+    th = np.linspace(np.pi, 1.5 * np.pi, 50)
+    x, y = r + r * np.cos(th), r + r * np.sin(th)
+    assert np.allclose(offset_solid.round_union(x, y, r), 0.0, atol=1e-12)
+    # beyond the fillet it is the plain union (min)
+    assert offset_solid.round_union(np.array([3.0]), np.array([-1.0]), r)[0] == -1.0
+
+
+def _neck_core(fig_zc=34.0, x0=-27.0, x1=2.0, step=0.2):
+    from stressrelief.core.corrections import offset_solid
+
+    return offset_solid.tube_core(np.array([[x0, 0.0, fig_zc], [x1, 0.0, fig_zc]]), step)
+
+
+def test_offset_union_thickens_the_neck_to_t_t_with_fillets_and_keeps_the_rest():
+    """The built-in weak figure's 3 mm neck built to 5 mm: the output is one closed manifold
+    without self-intersections; measured thickness along the neck ≥ t_t; the joints' concave
+    radius is near the fillet radius; input vertices away from the neck are kept exactly."""
+    from stressrelief.core import examples, intersections
+    from stressrelief.core.corrections import offset_solid
+
+    fig = examples.weak_figure(max_edge_mm=4.5)
+    v0, f0 = fig.vertices, fig.faces
+    t_t = 5.0
+    core = _neck_core()
+    v, f, info = offset_solid.offset_union(v0, f0, [core], t_t)
+    assert info["fillet_mm"] == pytest.approx(0.5 * t_t)
+    # closed, consistently oriented, manifold: every edge on exactly two faces, opposite ways
+    e = np.sort(np.column_stack([f.ravel(), np.roll(f, -1, axis=1).ravel()]), axis=1)
+    _, counts = np.unique(e, axis=0, return_counts=True)
+    assert np.all(counts == 2)
+    assert len(intersections.self_intersections(v, f)) == 0
+    assert base.mesh_volume_mm3(v, f) > base.mesh_volume_mm3(v0, f0)
+    # thickness along the neck (between the fillets), measured on the output
+    on_neck = core[(core[:, 0] > -23.0) & (core[:, 0] < -3.0)]
+    t = offset_solid.reached_thickness_mm(v, f, on_neck)
+    assert t.min() >= t_t and t.max() < 1.08 * t_t
+    # joints without notches: the smallest concave radius round the neck, at the level-set
+    # resolution, is most of the fillet radius (5° kink where the fillet runs out, see doc)
+    near = np.linalg.norm(v[:, None, 1:] - np.array([0.0, 34.0]), axis=2).ravel() < 8.0
+    fm = near[f].all(axis=1) & (v[f][:, :, 0] > -31).all(axis=1) & (v[f][:, :, 0] < 6).all(axis=1)
+    rad = offset_solid.min_concave_radius_mm(v, f, fm, scale_mm=info["edge_mm"])
+    assert rad > 0.9 * info["fillet_mm"]
+    # every input vertex farther than t_t/2 + r_f + 2h from the core is in the output, exactly
+    reach = 0.5 * t_t + info["fillet_mm"] + 2 * info["edge_mm"]
+    from scipy.spatial import cKDTree
+
+    far = cKDTree(core).query(v0)[0] > reach
+    d = cKDTree(v).query(v0[far])[0]
+    assert np.all(d == 0.0)
+    # and nothing of the output lies farther from the core than that, except input vertices
+    new = cKDTree(v0).query(v)[0] > 0
+    assert np.all(cKDTree(core).query(v[new])[0] <= reach + 1e-9)
+
+
+def test_grid_signed_distance_sign_agrees_with_ray_tests():
+    from stressrelief.core import examples
+    from stressrelief.core.corrections import offset_solid
+
+    fig = examples.weak_figure(max_edge_mm=4.5)
+    v, f = fig.vertices, fig.faces
+    ax = [np.linspace(v.min(0)[k] - 2, v.max(0)[k] + 2, 24) + 0.0123 for k in range(3)]
+    pts = np.stack(np.meshgrid(*ax, indexing="ij"), -1).reshape(-1, 3)
+    sd = offset_solid.grid_signed_distance(v, f, pts)
+    assert np.array_equal(sd < 0, fig.to_trimesh().contains(pts))
+    # |sd| is the distance to the mesh (box body: interior points below its top face); the
+    # k-nearest-face search may pick a neighbour of the nearest face: under 1 µm more
+    inside_body = (pts[:, 0] > 1) & (pts[:, 0] < 49) & (np.abs(pts[:, 1]) < 19) \
+        & (pts[:, 2] > 1) & (pts[:, 2] < 20)
+    want = np.min(np.column_stack([pts[:, 0], 50 - pts[:, 0], 20 - np.abs(pts[:, 1]),
+                                   pts[:, 2], 40 - pts[:, 2]]), axis=1)
+    err = -sd[inside_body] - want[inside_body]
+    assert np.all(err > -1e-9) and np.all(err < 1e-3)  # mm
+
+
+def test_offset_union_thickens_a_sheet_from_its_medial_surface():
+    """A 1.2 mm plate standing on a block, its mid-plane as the core, built to 3 mm: measured
+    thickness over the plate ≥ t_t, one closed manifold."""
+    from stressrelief import _paths
+
+    _paths.add_site_packages()
+    import manifold3d as m3d
+
+    from stressrelief.core.corrections import offset_solid
+
+    block = m3d.Manifold.cube((30.0, 20.0, 10.0)).translate((-15.0, -10.0, 0.0))
+    plate = m3d.Manifold.cube((20.0, 1.2, 16.0)).translate((-10.0, -0.6, 9.0))
+    mesh = (block + plate).to_mesh64()
+    v0 = np.asarray(mesh.vert_properties)[:, :3]
+    f0 = np.asarray(mesh.tri_verts, dtype=np.int64)
+    xs, zs = np.meshgrid(np.arange(-9.0, 9.01, 0.25), np.arange(10.0, 24.51, 0.25))
+    core = np.column_stack([xs.ravel(), np.zeros(xs.size), zs.ravel()])
+    t_t = 3.0
+    v, f, info = offset_solid.offset_union(v0, f0, [core], t_t)
+    e = np.sort(np.column_stack([f.ravel(), np.roll(f, -1, axis=1).ravel()]), axis=1)
+    assert np.all(np.unique(e, axis=0, return_counts=True)[1] == 2)
+    inner = core[(np.abs(core[:, 0]) < 7.0) & (core[:, 2] > 12.0) & (core[:, 2] < 22.0)]
+    t = offset_solid.reached_thickness_mm(v, f, inner)
+    assert t.min() >= 0.99 * t_t and np.median(t) < 1.1 * t_t
+
+
+#: the correction tests' coarse loads (tests/core/test_optimize.py): one rest orientation, four
+#: pinch grips, 10 mm tets
+FAMILY_OPTIONS = dict(orientations=1, grips=4, mesh_size_mm=10.0)
+FAMILY_SIZE = 12
+
+
+def fails_through_limb(fig, result):
+    """The failing load cases of ``result`` whose σmax lies at the limb (within its half-width
+    plus 6 mm of its axis: the limb and its two junctions)."""
+    reach = 0.5 * fig.limb_thickness_mm * fig.limb_aspect + 6.0
+    out = []
+    for c in result.cases:  # loop over load cases
+        if c.failed_criterion is None:
+            continue
+        loc = c.layer_tension_location_mm if c.failed_criterion == "layer_tension" \
+            else c.location_mm
+        if np.min(np.linalg.norm(fig.limb_axis_mm - np.asarray(loc), axis=1)) < reach:
+            out.append(c)
+    return out
+
+
+def check_family_correction(fig, res):
+    """Issue 12's checks on one corrected figure; returns the Table 1 row with the measured
+    limb thickness and the largest move."""
+    from scipy.spatial import cKDTree
+
+    from stressrelief.core import intersections
+    from stressrelief.core.corrections import offset_solid
+
+    assert res.passed, f"{fig.describe()}: {res.message}"
+    assert all(c.failed_criterion is None for c in res.after.cases)
+    v0 = fig.surface.vertices
+    v, f = res.surface.vertices, res.surface.faces
+    # one watertight, self-intersection-free solid
+    e = np.sort(np.column_stack([f.ravel(), np.roll(f, -1, axis=1).ravel()]), axis=1)
+    assert np.all(np.unique(e, axis=0, return_counts=True)[1] == 2)
+    assert len(intersections.self_intersections(v, f)) == 0
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    a = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(len(v),) * 2)
+    assert connected_components(a, directed=False)[0] == 1
+    applied = res.corrections
+    assert applied and all(c["kind"] == "thicken" for c in applied)
+    # every applied candidate lowered the overstress of the case it targeted, and what it
+    # measured is within 5 % of its t_t (a candidate short of it is dropped, never applied)
+    for c in applied:
+        assert c["overstress_after"] < c["overstress_before"]
+        assert c["reached_min_mm"] >= 0.95 * c["t_t_mm"]
+    for it in res.iterations:
+        for c in it["candidates"]:
+            assert "reached_min_mm" not in c or c["reached_min_mm"] >= 0.95 * c["t_t_mm"] \
+                or str(c.get("skipped", "")).startswith("dropped")
+    # the limb measured on the output (largest ball centred on its axis, away from the head's
+    # and body's junctions) is at least 0.95 of the smallest t_t applied to it
+    t_t = min(c["t_t_mm"] for c in applied)
+    axis = fig.limb_axis_mm
+    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(axis, axis=0), axis=1))]
+    inner = axis[(arc > 0.1 * arc[-1]) & (arc < 0.9 * arc[-1])]
+    limb_t = offset_solid.reached_thickness_mm(v, f, inner)
+    assert limb_t.min() >= 0.95 * t_t, fig.describe()
+    # no vertex moved farther than 2·t_t from the limb: every output vertex that is not an input
+    # vertex lies within 2·t_max of the limb's axis, and every input vertex farther than that
+    # is kept exactly
+    t_max = max(c["t_t_mm"] for c in applied)
+    limb = cKDTree(np.vstack([tube for tube in [axis]]))
+    new = cKDTree(v0).query(v)[0] > 0
+    moved_far = limb.query(v[new])[0]
+    assert np.all(moved_far <= 2.0 * t_max + 0.5 * fig.limb_thickness_mm * fig.limb_aspect)
+    far = limb.query(v0)[0] > 2.0 * t_max + 0.5 * fig.limb_thickness_mm * fig.limb_aspect
+    assert np.all(cKDTree(v).query(v0[far])[0] == 0.0)
+    row = res.table_row()
+    row.update(limb_min_thickness_mm=float(limb_t.min()), t_t_mm=t_t,
+               farthest_new_vertex_mm=float(moved_far.max()) if len(moved_far) else 0.0)
+    return row
+
+
+@pytest.mark.slow
+def test_thickening_corrects_twelve_generated_weak_figures():
+    """Issue 12: over the first 12 seeds of the generator whose figure fails through its limb,
+    ``optimize.correct(methods=("thicken",))`` with the solid route corrects every one (see
+    check_family_correction);
+    prints the Table 1 columns per seed."""
+    from stressrelief.core import analysis, optimize, weak_figures
+
+    opts = analysis.AnalysisOptions(**FAMILY_OPTIONS)
+    rows = []
+    for seed in range(40):  # until FAMILY_SIZE figures failing through their limb are found
+        if len(rows) == FAMILY_SIZE:
+            break
+        fig = weak_figures.weak_figure(seed)
+        before = analysis.analyze(fig.surface, opts)
+        if not fails_through_limb(fig, before):
+            continue
+        res = optimize.correct(fig.surface, opts, max_iterations=4,
+                               method_params={"thicken": {"route": "solid"}},
+                               analyze=lambda s, o, b=before, s0=fig.surface:
+                               b if s is s0 else analysis.analyze(s, o))
+        row = check_family_correction(fig, res)
+        rows.append((seed, row))
+        print(f"seed {seed:2d} {row['corrections']:>4} polys {row['polygons_before']}→"
+              f"{row['polygons_after']} σmax {row['max_stress_before_mpa']:.1f}→"
+              f"{row['max_stress_after_mpa']:.1f} MPa ({row['max_stress_change_pct']:+.0f} %) "
+              f"σavg {row['avg_stress_before_mpa']:.3f}→{row['avg_stress_after_mpa']:.3f} MPa "
+              f"material {row['material_before_g']:.1f}→{row['material_after_g']:.1f} g "
+              f"limb {row['limb_min_thickness_mm']:.2f} mm (t_t {row['t_t_mm']:.2f})")
+    assert len(rows) == FAMILY_SIZE

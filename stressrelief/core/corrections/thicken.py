@@ -47,15 +47,17 @@ Evaluation: effectiveness δe (eq. 12) and visual impact δv (eq. 13), see :func
 and :func:`visual_impact`.
 """
 
+import dataclasses
 import functools
 import itertools
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
-from stressrelief.core.corrections import deform
+from stressrelief.core.corrections import deform, offset_solid
 from stressrelief.core.corrections.base import (
     Candidate,
     Correction,
@@ -480,6 +482,104 @@ def thicken_region(vertices, faces, axis, region, t_t, anchors=None, **kw):
     return np.asarray(vertices) + disp, info
 
 
+# ---------------------------------------------------------------- thickening by construction
+
+#: a candidate whose measured thickness misses t_t by more than this fraction is rebuilt once
+#: for the missing amount, then dropped (issue 12: candidates are what they say)
+REACHED_TOLERANCE = 0.05
+
+
+@dataclass
+class SolidThickening(Candidate):
+    """A thickening built as a solid and joined by union (:mod:`offset_solid`): the candidate
+    carries its whole new surface (``new_vertices``, ``new_faces``, mm) for the surface of
+    ``input_vertex_count`` vertices it was proposed for. ``parts[i]["region"]`` is a mask over
+    the *new* vertices (where the loop's per-vertex stress of the new surface is read);
+    ``parts[i]["region_before"]`` over the input's."""
+
+    new_vertices: np.ndarray = None
+    new_faces: np.ndarray = None
+    input_vertex_count: int = 0
+
+    def apply(self, surface):
+        if len(np.asarray(surface.vertices)) != self.input_vertex_count:
+            raise ValueError("candidate was proposed for a different surface")
+        return dataclasses.replace(surface, vertices=np.array(self.new_vertices),
+                                   faces=np.array(self.new_faces))
+
+    def base_of(self, surface):
+        return np.asarray(surface.vertices), np.asarray(surface.faces)
+
+
+def component_core(axis, comp, vertices, faces, step_mm):
+    """Core points (mm) of a component for :func:`offset_solid.offset_union` and whether it is
+    a tube: the smoothed medial curve (:func:`component_spine`) extended into the parts it joins
+    and resampled every ``step_mm``, or (a sheet) the component's medial points."""
+    spine = component_spine(axis, comp["medial"], comp["t_t"])
+    if spine is None:
+        return np.asarray(axis.points)[comp["medial"]], False
+    ext = offset_solid.extend_spine(spine["points"], vertices, faces, comp["t_t"], step_mm)
+    return offset_solid.tube_core(ext, step_mm), True
+
+
+def build_solid_thickening(vertices, faces, axis, comps, seed=0):
+    """New surface thickening every component of ``comps`` by construction, measured.
+
+    Returns ``(vertices, faces, parts, info)``; each part records ``t_t``, the measured
+    ``reached_min_mm`` (:func:`offset_solid.reached_thickness_mm` at the component's medial
+    points), the fillet radius and the smallest concave curvature radius along its joint. A
+    part that misses t_t by more than ``REACHED_TOLERANCE`` is rebuilt once with t_t scaled
+    by the miss; ``info["dropped"]`` gives the reason when it still misses.
+    """
+    v0, f0 = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
+    targets = [c["t_t"] for c in comps]
+    cores = []
+    for c in comps:  # a handful of components
+        step = 0.25 * float(np.clip(offset_solid.EDGE_PER_THICKNESS * c["t_t"],
+                                    offset_solid.EDGE_MIN_MM, offset_solid.EDGE_MAX_MM))
+        cores.append(component_core(axis, c, v0, f0, step))
+    build = list(targets)
+    info = {}
+    for attempt in range(2):  # build, then at most one repair
+        v, f, info = offset_solid.offset_union(v0, f0, [k[0] for k in cores], build, seed=seed)
+        reached = []
+        for c in comps:  # measure every component on the new surface
+            t = offset_solid.reached_thickness_mm(v, f, np.asarray(axis.points)[c["medial"]])
+            reached.append(float(np.min(t)))
+        short = [i for i, (r, t) in enumerate(zip(reached, targets))
+                 if r < (1.0 - REACHED_TOLERANCE) * t]
+        if attempt == 0:
+            info_first = [float(r) for r in reached]
+        if not short or attempt == 1:
+            break
+        for i in short:  # build thicker by the measured miss
+            build[i] = build[i] * targets[i] / max(reached[i], 1e-6)
+    info["repaired"] = bool(attempt == 1)
+    info["reached_first_build_mm"] = ", ".join(f"{r:.3f}" for r in info_first)
+    if short:
+        info["dropped"] = "; ".join(
+            f"{comps[i]['label']}: measured {reached[i]:.2f} mm < 0.95·t_t "
+            f"{targets[i]:.2f} mm" for i in short)
+    tree_new = [cKDTree(k[0]) for k in cores]
+    parts = []
+    for i, c in enumerate(comps):  # per component: regions, joint check
+        reach = 0.5 * build[i] + info["fillet_mm"] + 2.0 * info["edge_mm"]
+        near_new = tree_new[i].query(v, distance_upper_bound=reach)[0] < reach
+        near_old = tree_new[i].query(v0, distance_upper_bound=reach)[0] < reach
+        # the joint: the faces round the component (the thickened part, its fillets and the
+        # input's faces they meet)
+        fm = near_new[f].all(axis=1)
+        parts.append({
+            "t_t": float(targets[i]), "t_built_mm": float(build[i]),
+            "reached_min_mm": reached[i], "t_m": c["t_m"], "t_d": c["t_d"],
+            "sigma_m": c["sigma_m"], "label": c["label"], "tube": bool(cores[i][1]),
+            "region": near_new, "region_before": c["region"] | near_old,
+            "joint_min_concave_radius_mm": offset_solid.min_concave_radius_mm(
+                v, f, fm, scale_mm=info["edge_mm"]),
+        })
+    return v, f, parts, info
+
+
 # ---------------------------------------------------------------- plug-in
 
 class ThickenCorrection(Correction):
@@ -493,9 +593,17 @@ class ThickenCorrection(Correction):
     kind = "thicken"
     letter = "t"
 
+    #: how a component is thickened: "solid" builds it (:func:`build_solid_thickening`),
+    #: "displace" moves the surface (tube map / per-vertex field and ``deform.displace_safely``)
+    ROUTES = ("solid", "displace")
+
     def __init__(self, weight=1.0, max_components=4, c_t=C_T, stop_at_junctions=True,
-                 n_steps=4, min_region_vertices=3):
+                 n_steps=4, min_region_vertices=3, route="displace", seed=0):
         super().__init__(weight)
+        if route not in self.ROUTES:
+            raise ValueError(f"thicken route must be one of {self.ROUTES}")
+        self.route = route
+        self.seed = int(seed)
         self.max_components = int(max_components)
         self.c_t = float(c_t)
         self.stop_at_junctions = bool(stop_at_junctions)
@@ -547,7 +655,49 @@ class ThickenCorrection(Correction):
         axis = state.medial(interior=True)
         comps = self.components(surface, axis, self.seeds(state, axis),
                                 state.critical_stress_mpa)
+        if self.route == "solid":
+            return self.solid_candidates_for(surface, axis, comps)
         return self.candidates_for(surface, axis, comps)
+
+    def solid_candidates_for(self, surface, axis, comps):
+        """One :class:`SolidThickening` per non-empty subset of ``comps``, each built by
+        :func:`build_solid_thickening` and measured; a subset whose measured thickness still
+        misses t_t carries ``info["dropped"]`` (the loop lists it, unevaluated)."""
+        v0, f0 = np.asarray(surface.vertices), np.asarray(surface.faces)
+        vol0 = mesh_volume_mm3(v0, f0)
+        out, single_added = [], {}
+        for k in range(1, len(comps) + 1):
+            for subset in itertools.combinations(range(len(comps)), k):  # ≤ 2^4 − 1 subsets
+                chosen = [comps[i] for i in subset]
+                v, f, parts, info = build_solid_thickening(v0, f0, axis, chosen, seed=self.seed)
+                if k == 1:  # V_ti of eq. 12: what the component alone adds
+                    single_added[subset[0]] = mesh_volume_mm3(v, f) - vol0
+                for i, c, p in zip(subset, chosen, parts):  # component volumes (eq. 12)
+                    anchor_pts = axis.points[np.maximum(c["anchors"], 0)]
+                    p["component_volume_mm3"] = component_volume_mm3(v0, f0, anchor_pts,
+                                                                     c["region"])
+                    p["added_volume_mm3"] = float(single_added[i])
+                desc = "; ".join(
+                    f"thicken {p['label']}: {p['t_m']:.2f} → {p['t_t']:.2f} mm "
+                    f"(measured {p['reached_min_mm']:.2f} mm)" for p in parts)
+                info.update(
+                    n_components=len(parts), route="solid",
+                    t_t_mm=float(min(p["t_t"] for p in parts)),
+                    reached_min_mm=float(min(p["reached_min_mm"] for p in parts)),
+                    reached_over_target=float(min(p["reached_min_mm"] / p["t_t"]
+                                                  for p in parts)),
+                    joint_min_concave_radius_mm=float(min(p["joint_min_concave_radius_mm"]
+                                                          for p in parts)),
+                    vertices_after=int(len(v)))
+                region = np.any([p["region_before"] for p in parts], axis=0)
+                out.append(SolidThickening(
+                    kind=self.kind, description=desc, region_vertices=region,
+                    added_volume_mm3=mesh_volume_mm3(v, f) - vol0,
+                    component_volume_mm3=float(sum(p["component_volume_mm3"] for p in parts)),
+                    sigma_before_mpa=float(max(p["sigma_m"] for p in parts)),
+                    info=info, parts=parts, new_vertices=v, new_faces=f,
+                    input_vertex_count=len(v0)))
+        return out
 
     def candidates_for(self, surface, axis, comps):
         """One candidate per non-empty subset of ``comps`` (they are pairwise disjoint).
@@ -649,11 +799,18 @@ class ThickenCorrection(Correction):
     def visual_impact(self, candidate, state):
         from stressrelief.core import render
 
-        v0, f = candidate.base_of(state.surface)
-        v1 = v0 + candidate.displacement
         up = getattr(state.options, "up", (0, 0, 1)) if state.options is not None else (0, 0, 1)
+        v0, f = candidate.base_of(state.surface)
         r_o = render.visual_profile(v0, f, np.ones(len(f), dtype=bool), up=up)
         vals = []
+        if isinstance(candidate, SolidThickening):
+            v1, f1 = candidate.new_vertices, candidate.new_faces
+            for p in candidate.parts:  # a handful of components
+                r_c = render.visual_profile(v0, f, p["region_before"][f].all(axis=1), up=up)
+                r_cp = render.visual_profile(v1, f1, p["region"][f1].all(axis=1), up=up)
+                vals.append(visual_impact(r_o, r_c, r_cp))
+            return float(np.mean(vals))
+        v1 = v0 + candidate.displacement
         for p in candidate.parts:  # a handful of components
             fm = p["region"][f].all(axis=1)
             r_c = render.visual_profile(v0, f, fm, up=up)
