@@ -223,6 +223,47 @@ def medial_axis(source, n_samples=20000, separation_angle_deg=100.0, seed=0, k=4
     return feat
 
 
+# ------------------------------------------------------------------------------ strut (issue 15)
+def add_strut(obj, p1, p2, diameter=None, name=None, doc=None, progress=None, **analysis):
+    """Add ``<obj>_strut``: a Mesh feature of ``obj`` with a strut from ``p1`` to ``p2`` (mm,
+    points on its surface) whose ends blend into the surface (paper section 4.3), in one undo
+    transaction. ``diameter`` in mm; None: eq. 11 from an analysis of ``obj`` (``analysis``: the
+    keyword arguments of :func:`analyze`), never below the material's minimum feature. The input
+    is not changed. Returns the new Mesh feature (property StrutDiameterMM).
+    """
+    _require_source(obj)
+    import numpy as np
+
+    from stressrelief.core import strut_geometry
+    from stressrelief.freecad import convert, objects
+
+    def work(prog):
+        surf = surface_of(obj)
+        d = diameter
+        if d is None:
+            from stressrelief.core import analysis as analysis_core
+            from stressrelief.core.corrections.base import CorrectionState
+            from stressrelief.core.corrections.struts import diameters_between
+
+            options = analysis_options(**analysis)
+            result = analysis_core.analyze(surf, options, progress=prog)
+            d = float(diameters_between(CorrectionState(result.surface, result, options),
+                                        p1, p2)[0][0])
+        return strut_geometry.add_strut(surf.vertices, surf.faces, np.asarray(p1, float),
+                                        np.asarray(p2, float), float(d))
+
+    solid = _with_progress(progress, work, "Add strut")
+    doc = _target_doc(obj, doc)
+    with objects.transaction(doc, "Add strut"):
+        feat = doc.addObject("Mesh::Feature", name or f"{objects.source_names(obj)[0]}_strut")
+        feat.Mesh = convert.arrays_to_mesh(solid.vertices, solid.faces)
+        feat.addProperty("App::PropertyFloat", "StrutDiameterMM", "StressRelief",
+                         "strut diameter, mm")
+        feat.StrutDiameterMM = float(solid.diameter_mm)
+        doc.recompute()
+    return feat
+
+
 # --------------------------------------------------------------------------- correction (issue 5)
 def add_correction(result, doc, source=None, name=None):
     """Add ``<name>_corrected`` (Mesh feature with the corrections as properties) and an

@@ -4,6 +4,7 @@
 
 import ctypes
 import importlib
+import sys
 import time
 
 import numpy as np
@@ -15,7 +16,12 @@ import scipy.sparse.linalg as spla
 from stressrelief.core.cholmod_binding import CholmodC, cholmod_c, import_cholmod
 from stressrelief.core.errors import InputError
 
-BACKENDS = ("cholmod", "pyamg", "scipy")
+BACKENDS = ("cholmod", "pyamg", "cg", "scipy")
+#: dofs up to which the "cg" back-end uses SuperLU instead (direct, and as fast when this small).
+#: Measured, one gravity case on a tet10 box, CPU s SuperLU / aggregation CG: 0.53 / 0.40 at
+#: 8.0k dofs, 7.8 / 2.0 at 24.8k; the issue's 166k-dof cube ran past 20 CPU-min on SuperLU.
+SUPERLU_MAX_DOFS = 5000
+_WARNED = []
 
 def _import_pyamg():
     try:
@@ -31,16 +37,27 @@ def available_backends():
         found.append("cholmod")
     if _import_pyamg() is not None:
         found.append("pyamg")
-    found.append("scipy")
+    found += ["cg", "scipy"]
     return found
 
 
 def default_backend():
-    """The fastest available back-end (measured: CHOLMOD, then pyamg CG, then SuperLU).
-    pyamg is imported only when CHOLMOD is missing (its import alone takes 0.3 s)."""
+    """The fastest available back-end: CHOLMOD, else pyamg CG, else SciPy CG with our own
+    smoothed aggregation (:mod:`aggregation_cg`); never SuperLU above ``SUPERLU_MAX_DOFS``.
+
+    Without CHOLMOD this says so once per process, one line on stderr (FreeCAD's report view
+    shows stderr), naming the fix. pyamg is imported only when CHOLMOD is missing (its import
+    alone takes 0.3 s)."""
     if import_cholmod() is not None:
         return "cholmod"
-    return available_backends()[0]
+    name = available_backends()[0]
+    if not _WARNED:
+        _WARNED.append(name)
+        via = "pyamg" if name == "pyamg" else "SciPy"
+        sys.stderr.write("stressrelief: scikit-sparse (CHOLMOD) is not importable, so the FEM "
+                         f"uses the slower iterative solver ({via} CG); to fix, install "
+                         "scikit-sparse into FreeCAD's package folder (make setup)\n")
+    return name
 
 
 def rigid_body_modes(coords):
@@ -320,6 +337,27 @@ class PyamgFactor(Factor):
         return out
 
 
+class AggregationCGFactor(Factor):
+    """:class:`aggregation_cg.AggregationCG` (SciPy only) as a Factor; SuperLU when small."""
+
+    backend = "cg"
+
+    def __init__(self, K, near_nullspace=None):
+        super().__init__(K.shape[0])
+        from stressrelief.core.aggregation_cg import AggregationCG
+
+        self._direct = None
+        if K.shape[0] <= SUPERLU_MAX_DOFS or near_nullspace is None or K.shape[0] % 3:
+            self._direct = ScipyFactor(K)
+            self.iterations = []
+            return
+        self._cg = AggregationCG(K, near_nullspace)
+        self.iterations = self._cg.iterations
+
+    def _solve(self, b):
+        return self._direct.solve(b) if self._direct is not None else self._cg.solve(b)
+
+
 class ScipyFactor(Factor):
     backend = "scipy"
 
@@ -338,8 +376,8 @@ class ScipyFactor(Factor):
 def factorize(K, backend=None, near_nullspace=None, order=None, trailing=0, lower=None):
     """Prepare to solve ``K x = b`` for a sparse SPD ``K`` (n, n); returns a :class:`Factor`.
 
-    backend: ``"cholmod" | "pyamg" | "scipy"`` or None for :func:`default_backend`.
-    near_nullspace: (n, k) modes for pyamg (the rigid-body modes of the free dofs), else ignored.
+    backend: ``"cholmod" | "pyamg" | "cg" | "scipy"`` or None for :func:`default_backend`.
+    near_nullspace: (n, 6) rigid-body modes of the free dofs for pyamg and cg, else ignored.
     order, trailing: cholmod only, see :class:`CholmodFactor` (the matrix factored is then
     ``K[order][:, order]``; for the other back-ends ``K[sorted(order)]`` likewise).
     lower: cholmod with ``order`` only: that matrix's lower triangle (CSC), if already had.
@@ -363,6 +401,8 @@ def factorize(K, backend=None, near_nullspace=None, order=None, trailing=0, lowe
             raise InputError("The pyamg back-end needs pyamg, which is not installed; use one of "
                              f"{', '.join(available_backends())}.")
         f = PyamgFactor(K, mod, near_nullspace)
+    elif name == "cg":
+        f = AggregationCGFactor(K, near_nullspace)
     else:
         f = ScipyFactor(K)
     f.time_s = time.perf_counter() - t0

@@ -63,7 +63,8 @@ class Material:
     E: Young's modulus MPa; nu: Poisson's ratio; density kg/m³; yield_strength MPa (the S_m of
     paper §3.2.2 — for brittle printed plastics the tensile strength). layer_factor k_z: strength
     across print layers relative to in-plane (FDM about 0.5, resin about 1.0). mu_i: static skin
-    friction (paper eq. 2), mu_rot mm: torque per unit normal force for grips.
+    friction (paper eq. 2), mu_rot mm: torque per unit normal force for grips. min_feature_mm:
+    thinnest free-standing pin the process prints (1.2 FDM, 0.6 resin).
     """
 
     E: float
@@ -74,6 +75,7 @@ class Material:
     layer_factor: float = 1.0
     mu_i: float = 0.6
     mu_rot: float = 3.0
+    min_feature_mm: float = 1.2  # thinnest pin the printer makes (strut diameter floor, §4.3)
     source: str = ""
 
     def __post_init__(self):

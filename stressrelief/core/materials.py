@@ -31,7 +31,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 BUILTIN_PATH = os.path.join(ROOT, "resources", "materials.json")
 USER_DIR = os.path.join(os.path.expanduser("~"), ".local", "share", "FreeCAD", "StressRelief")
 ENV_VAR = "STRESSRELIEF_MATERIALS"
-FIELDS = ("E", "nu", "density", "yield_strength", "layer_factor", "mu_i", "mu_rot", "source")
+FIELDS = ("E", "nu", "density", "yield_strength", "layer_factor", "mu_i", "mu_rot",
+          "min_feature_mm", "source")
 
 _PRESSURE_MPA = {"pa": 1e-6, "kpa": 1e-3, "mpa": 1.0, "gpa": 1e3, "n/mm^2": 1.0, "n/mm2": 1.0,
                  "n/m^2": 1e-6, "psi": 0.00689475729, "ksi": 6.89475729}

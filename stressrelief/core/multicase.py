@@ -143,7 +143,7 @@ class MultiCaseSolver:
         else:
             Kff = self.K[free][:, free]
             nns = None
-            if self.backend == "pyamg" and self.near_nullspace_fn is not None:
+            if self.backend in ("pyamg", "cg") and self.near_nullspace_fn is not None:
                 nns = self.near_nullspace_fn(~fixed)
             f = factorize(Kff, self.backend, near_nullspace=nns)
         self.timings_s["factorize"] += f.time_s

@@ -2,7 +2,7 @@
 """Sparse SPD solvers for the FEM stiffness system ``K u = f`` (paper §3.2, eq. 3).
 
 One interface, :func:`factorize` ``(K) -> Factor`` with ``Factor.solve(b)`` for ``b`` of shape
-``(n,)`` or ``(n, k)``, over three back-ends, tried in this order when none is named:
+``(n,)`` or ``(n, k)``, over four back-ends, tried in this order when none is named:
 
 ``"cholmod"``
     Supernodal sparse Cholesky from SuiteSparse via scikit-sparse (``sksparse.cholmod``), plus a
@@ -14,18 +14,22 @@ One interface, :func:`factorize` ``(K) -> Factor`` with ``Factor.solve(b)`` for 
     Conjugate gradients preconditioned by pyamg's smoothed-aggregation multigrid, with the six
     rigid-body modes as near-nullspace (pass ``near_nullspace``). No fill-in, so the least memory,
     but about ten times slower than CHOLMOD here, and every right-hand side costs a full solve.
+``"cg"``
+    SciPy alone: CG with our own two-level smoothed aggregation (:mod:`aggregation_cg`); SuperLU
+    up to ``factorization.SUPERLU_MAX_DOFS``. The default when neither package is importable.
 ``"scipy"``
-    SuperLU from SciPy. Always available, never the default: slow and memory hungry on 3-D
-    meshes (minutes and GB at 200k dofs); it is the last resort.
+    SuperLU from SciPy. Never the default: slow and memory hungry on 3-D meshes (minutes and GB
+    at 200k dofs).
 
-A missing package makes :func:`default_backend` skip that back-end; naming an unavailable
-back-end explicitly is an :class:`InputError`.
+A missing package makes :func:`default_backend` skip that back-end, and a missing CHOLMOD is said
+once on stderr; naming an unavailable back-end explicitly is an :class:`InputError`.
 
 :class:`MultiCaseSolver` solves many load cases whose fixed (Dirichlet) dof sets differ, reusing
 factorizations exactly by block elimination (a bordered / Schur-complement system); see there.
 ``STRESSRELIEF_NO_CHOLMOD_C=1`` turns the ctypes binding off (scikit-sparse alone).
 """
 
+from stressrelief.core import factorization  # noqa: F401
 from stressrelief.core.cholmod_binding import cholmod_c, import_cholmod  # noqa: F401
 from stressrelief.core.factorization import (  # noqa: F401
     BACKENDS,

@@ -38,14 +38,15 @@ def _cases(model, faces):
             fem.LoadCase(bottom, (9.81, 0.0, 0.0), name="rest sideways")]
 
 
-def test_backends_agree(block):
+def test_backends_agree(block, monkeypatch):
     model, faces = block
+    monkeypatch.setattr(solvers.factorization, "SUPERLU_MAX_DOFS", 0)  # cg iterates here too
     fixed = np.flatnonzero(model.nodes[:, 0] < 1e-9)
     free = np.repeat(~np.isin(np.arange(len(model.nodes)), fixed), 3)
     K = model.K[free][:, free]
     b = model.body_force((0, 0, -9.81)).ravel()[free]
     nns = solvers.rigid_body_modes(model.nodes)[free]
-    assert set(solvers.available_backends()) == {"cholmod", "pyamg", "scipy"}
+    assert set(solvers.available_backends()) == {"cholmod", "pyamg", "cg", "scipy"}
     xs = {name: solvers.factorize(K, name, near_nullspace=nns).solve(b)
           for name in solvers.BACKENDS}
     ref = xs["scipy"]
@@ -164,14 +165,14 @@ def test_trailing_plan_follows_cost_model(block):
 def test_missing_cholmod_falls_back(monkeypatch, block):
     model, _ = block
     monkeypatch.setitem(sys.modules, "sksparse.cholmod", None)  # import now raises ImportError
-    assert solvers.available_backends() == ["pyamg", "scipy"]
+    assert solvers.available_backends() == ["pyamg", "cg", "scipy"]
     assert solvers.default_backend() == "pyamg"
     with pytest.raises(InputError, match="scikit-sparse"):
         solvers.factorize(model.K[:30, :30] + 0, "cholmod")
     monkeypatch.setitem(sys.modules, "pyamg", None)
-    assert solvers.default_backend() == "scipy"
+    assert solvers.default_backend() == "cg"
     m2 = fem.Model(model.nodes, model.tets, model.material)
-    assert m2.backend == "scipy"
+    assert m2.backend == "cg"
     fixed = np.flatnonzero(model.nodes[:, 0] < 1e-9)
     sol = m2.solve(fixed, gravity=(0, 0, -9.81))
     assert np.abs(sol.reaction + sol.applied_force).max() < 1e-9 * np.abs(sol.applied_force).max()
@@ -235,3 +236,42 @@ def test_node_order_is_a_fill_reducing_permutation(block, monkeypatch):
 
     natural = fill(np.arange(n))
     assert fill(a) < 0.7 * natural and fill(b) < 0.7 * natural
+
+
+_PLAIN_CHILD = """
+import sys
+sys.path = [p for p in sys.path if 'AdditionalPythonPackages' not in p]
+sys.path.insert(0, sys.argv[1])
+import numpy as np
+from stressrelief.core import factorization, fem, structured
+nodes, tets = structured.box_tet10((60.0, 15.0, 15.0), (24, 6, 6))
+model = fem.Model(nodes, tets, fem.Material(E=3500.0, nu=0.36, density=1240.0))
+sol = model.solve(np.flatnonzero(nodes[:, 0] < 1e-9), gravity=(0.0, 0.0, -9.81))
+np.save(sys.argv[2], sol.displacement)
+print(model.backend, model.n_dofs, factorization.SUPERLU_MAX_DOFS)
+"""
+
+
+def test_plain_python_without_scikit_sparse_warns_and_iterates(tmp_path):
+    """A child python3 without FreeCAD's package folder (no scikit-sparse, no pyamg): one line
+    on stderr naming the fix, SciPy aggregation CG (not SuperLU: the mesh is above its size
+    limit) and the CHOLMOD displacement to 1e-6 relative (CG runs to 1e-10 residual)."""
+    import os
+    import subprocess
+
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    out = tmp_path / "u.npy"
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    run = subprocess.run([sys.executable, "-c", _PLAIN_CHILD, root, str(out)], env=env,
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+    backend, n_dofs, limit = run.stdout.split()
+    assert backend == "cg" and int(n_dofs) > int(limit)
+    lines = [ln for ln in run.stderr.splitlines() if "scikit-sparse" in ln]
+    assert len(lines) == 1 and "CHOLMOD" in lines[0] and "install" in lines[0], run.stderr
+    nodes, tets = structured.box_tet10((60.0, 15.0, 15.0), (24, 6, 6))
+    model = fem.Model(nodes, tets, fem.Material(E=3500.0, nu=0.36, density=1240.0),
+                      backend="cholmod")
+    ref = model.solve(np.flatnonzero(nodes[:, 0] < 1e-9), gravity=(0.0, 0.0, -9.81))
+    u = np.load(out)
+    assert np.linalg.norm(u - ref.displacement) < 1e-6 * np.linalg.norm(ref.displacement)

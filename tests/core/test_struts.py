@@ -140,3 +140,107 @@ def test_bad_struts_get_one_line_errors():
         strut_geometry.add_strut(part.vertices, part.faces, (20, 6, 4), (20, 6, 5), 2.0)
     with pytest.raises(InputError, match="from its normal"):
         strut_geometry.add_strut(part.vertices, part.faces, (10, 6, 4), (35, 6, 16), 1.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# candidates and evaluation (paper §4.3, eqs. 11, 14, 15)
+
+from stressrelief.core.corrections import struts  # noqa: E402
+from stressrelief.core.loads.raycast import RayCaster  # noqa: E402
+
+
+def test_eq11_diameter_and_the_printers_floor():
+    # σm = 8 σc: (8)^(1/3) = 2, so t_m = 1.5 mm needs 3 mm; a lightly stressed path keeps the floor
+    d = struts.strut_diameter([1.5, 1.5, 0.5], [80.0, 10.0, 80.0], 10.0, 1.2)
+    np.testing.assert_allclose(d, [3.0, 1.5, 1.2])
+    from stressrelief.core import materials
+
+    assert materials.get("PLA").min_feature_mm == 1.2
+    assert materials.get("SLA resin").min_feature_mm == 0.6
+
+
+def test_eq14_axial_strut_beats_a_bending_one():
+    """Ends pulled apart along the strut (pure axial) score lower δe than ends sheared across it
+    with the same relative motion; the volume term adds w_V V_s/V_o."""
+    p1, p2 = np.array([[0.0, 0, 0]] * 2), np.array([[0.0, 0, 10]] * 2)
+    loc0, loc1 = p1.copy(), p2.copy()
+    axial0, axial1 = np.array([0, 0, -1.0]), np.array([0, 0, 1.0])
+    shear0, shear1 = np.array([-1.0, 0, 0.1]), np.array([1.0, 0, -0.1])
+    de, f_ns, f_ts, m_bs = struts.effectiveness(
+        10.0, np.array([20.0, 20.0]), p1, p2, np.array([axial0, shear0]), loc0,
+        np.array([axial1, shear1]), loc1, np.array([5.0, 5.0]), 1000.0)
+    np.testing.assert_allclose(f_ns, [2.0, 0.2])
+    np.testing.assert_allclose(f_ts, [0.0, 2.0])
+    np.testing.assert_allclose(de[0], 0.2 * 5.0 / 1000.0)  # axial: only the volume term
+    np.testing.assert_allclose(de[1], 0.8 * 0.5 * (2.0 / 0.2) + 0.2 * 5.0 / 1000.0)
+
+
+def screened_twin_gaps():
+    """Two mirror-image C gaps (arms over a base, either side of a central upright along x) and a
+    screen standing in front of the +x gap's whole open side: the mirror struts are equally long
+    and thick, only what sees them differs."""
+    base = _box((60, 12, 4), (-30, 0, 0))
+    upright = _box((4, 12, 20), (-2, 0, 0))
+    arms = _box((60, 12, 4), (-30, 0, 16))
+    screen = _box((3, 30, 20), (31, -9, 0)) + _box((33, 3, 20), (1, -12, 0)) + \
+        _box((33, 3, 20), (1, 21, 0))
+    feet = _box((2, 12, 2), (29, 0, 0))  # ties the screen to the base: one body
+    return examples._surface(base + upright + arms + screen + feet)
+
+
+def test_visibility_decides_between_mirror_struts():
+    part = screened_twin_gaps()
+    caster = RayCaster(part.vertices, part.faces)
+    p1 = np.array([[20.0, 6.0, 4.0], [-20.0, 6.0, 4.0]])
+    p2 = np.array([[20.0, 6.0, 16.0], [-20.0, 6.0, 16.0]])
+    o_s = struts.visibility(caster, p1, p2, np.array([1.2, 1.2]))
+    assert o_s[0] < 0.8 * o_s[1]  # the screened strut is seen less
+    volume = np.pi * 0.36 * 12.0
+    dv = struts.visual_impact(o_s, volume, part.volume_mm3)
+    de = np.array([0.3, 0.3])  # equally effective (mirror images)
+    gamma = 0.7 * de + 0.3 * dv
+    assert np.argmin(gamma) == 0
+
+
+# ---------------------------------------------------------------------------------------------
+# the C-shaped part under the default load cases (slow: two analyses)
+
+
+@pytest.fixture(scope="module")
+def c_analysed():
+    from stressrelief.core import analysis
+    from stressrelief.core.corrections.base import CorrectionState
+
+    part = c_shape(upright_mm=1.0)
+    opts = analysis.AnalysisOptions(mesh_size_mm=3.0)
+    result = analysis.analyze(part, opts)
+    state = CorrectionState(part, result, opts)
+    return part, result, state, struts.StrutCorrection().all_candidates(state)
+
+
+def _segments_outside(part, p1, p2, n=41):
+    s = np.linspace(0.0, 1.0, n)[1:-1]
+    pts = p1[:, None] + s[None, :, None] * (p2 - p1)[:, None]
+    d = strut_geometry.signed_distance(part.vertices, part.faces, pts.reshape(-1, 3))
+    return d.reshape(len(p1), -1).max(axis=1)  # > 0: some point of the segment is inside
+
+
+@pytest.mark.slow
+def test_c_shape_candidates_never_through_the_object_or_floor(c_analysed):
+    part, result, state, cands = c_analysed
+    assert not result.printable
+    assert len(cands["p1"]) >= 10
+    # segments lie outside the part between their ends (signed distance ≤ 0, 1e-6 mm slack)
+    assert _segments_outside(part, cands["p1"], cands["p2"]).max() <= 1e-6
+    r = 0.5 * cands["diameter_mm"]
+    for o in result.orientations:  # the capsule stays above every rest orientation's floor
+        top = np.maximum(cands["p1"] @ o.normal, cands["p2"] @ o.normal) + r
+        assert np.all(top <= o.offset_mm + 1e-6)
+    assert np.all(cands["diameter_mm"] >= result.material.min_feature_mm)
+    diag = np.linalg.norm(np.ptp(part.vertices, axis=0))
+    assert np.all((cands["length_mm"] >= 2 * cands["diameter_mm"])
+                  & (cands["length_mm"] <= 0.5 * diag))
+    # every one spans the gap between arm (z = 16) and base (z = 4)
+    z = np.sort(np.c_[cands["p1"][:, 2], cands["p2"][:, 2]], axis=1)
+    np.testing.assert_allclose(z, np.tile([4.0, 16.0], (len(z), 1)), atol=1e-6)
+

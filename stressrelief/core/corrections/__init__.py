@@ -18,7 +18,7 @@ from stressrelief.core.corrections.base import (  # noqa: F401
     register,
 )
 
-for _name in ("strut", "hollow"):  # optional kinds added by later issues
+for _name in ("struts", "hollow"):  # optional kinds added by later issues
     try:
         importlib.import_module(f"stressrelief.core.corrections.{_name}")
     except ModuleNotFoundError as _err:
