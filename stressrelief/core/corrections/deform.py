@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from stressrelief.core.corrections import validity
-from stressrelief.core.triangle_mesh import vertex_normals as unitvertex_normals
+from stressrelief.core.triangle_mesh import vertex_normals as unit_vertex_normals
 
 
 def vertex_adjacency(faces, n_vertices):
@@ -47,7 +47,7 @@ def mean_operator(adjacency, mask):
 
 def vertex_normals(vertices, faces):
     """(V,3) area-weighted vertex normals (not normalised)."""
-    return unitvertex_normals(vertices, faces, unit=False)
+    return unit_vertex_normals(vertices, faces, unit=False)
 
 
 def flip_coplanar_edges(vertices, faces, live=None, max_rounds=50, cos_coplanar=1.0 - 1e-10):
@@ -156,10 +156,10 @@ def refine_for_field(vertices, faces, field, rel=0.25, max_turn_deg=15.0, min_ed
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     cos_turn = np.cos(np.radians(max_turn_deg))
-    d0 = field(v, unitvertex_normals(v, f))[0]
+    d0 = field(v, unit_vertex_normals(v, f))[0]
     f = flip_coplanar_edges(v, f, live=np.any(d0 != 0, axis=1))
     for _ in range(max_rounds):  # rounds of refinement, each vectorised
-        nm = unitvertex_normals(v, f)
+        nm = unit_vertex_normals(v, f)
         d, u = field(v, nm)
 
         def should_split(vv, edges, length, d=d, u=u, nm=nm):
@@ -180,9 +180,9 @@ def refine_for_field(vertices, faces, field, rel=0.25, max_turn_deg=15.0, min_ed
         if len(v2) == len(v):
             break
         v = v2
-        d2 = field(v, unitvertex_normals(v, f2))[0]
+        d2 = field(v, unit_vertex_normals(v, f2))[0]
         f = flip_coplanar_edges(v, f2, live=np.any(d2 != 0, axis=1))
-    return v, f, field(v, unitvertex_normals(v, f))[0]
+    return v, f, field(v, unit_vertex_normals(v, f))[0]
 
 
 def displace_safely(vertices, faces, target, n_steps=4, max_halvings=5):
