@@ -582,3 +582,37 @@ def test_thickening_corrects_twelve_generated_weak_figures():
               f"material {row['material_before_g']:.1f}→{row['material_after_g']:.1f} g "
               f"limb {row['limb_min_thickness_mm']:.2f} mm (t_t {row['t_t_mm']:.2f})")
     assert len(rows) == FAMILY_SIZE
+
+
+def test_both_routes_report_the_thickness_they_reach_and_the_solid_one_reaches_t_t():
+    """The dumbbell's 4 mm neck to t_t = 6.6 mm (σm/σc = 3.375·1.1³... via eq. 11): the solid
+    route's candidate measures ≥ 0.95·t_t on its own surface and says so; the displacement
+    route's candidate reports what it reaches too."""
+    from stressrelief.core.surface import Surface
+
+    v, f, _ = dumbbell(bump=False)
+    ax = analytic_axis(v)
+    surf = Surface(v, f)
+    loc = np.array([R_NECK, 0.0, 20.0])
+    for route in ("solid", "displace"):
+        pl = thicken.ThickenCorrection(route=route)
+        comps = pl.components(surf, ax, [(loc, 3.375 * 2.0, "neck")], 2.0)
+        assert len(comps) == 1 and comps[0]["t_t"] == pytest.approx(6.6)
+        cands = (pl.solid_candidates_for if route == "solid" else pl.candidates_for)(
+            surf, ax, comps)
+        assert len(cands) == 1
+        c = cands[0]
+        reached = c.info["reached_min_mm"]
+        if route == "solid":
+            assert isinstance(c, thicken.SolidThickening)
+            assert 0.95 * 6.6 <= reached < 1.1 * 6.6
+            assert "dropped" not in c.info
+            assert f"measured {reached:.2f} mm" in c.description
+            new = c.apply(surf)
+            assert base.mesh_volume_mm3(new.vertices, new.faces) == pytest.approx(
+                base.mesh_volume_mm3(v, f) + c.added_volume_mm3)
+            assert c.summary()["reached_min_mm"] == reached
+            with pytest.raises(ValueError):
+                c.apply(Surface(v[:-1], f[:10]))
+        else:
+            assert 0.0 < reached <= 1.1 * 6.6

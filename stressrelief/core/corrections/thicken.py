@@ -778,6 +778,13 @@ class ThickenCorrection(Correction):
                             thickening_amount_mm=float(max(0.5 * (comps[i]["t_t"]
                                                                   - comps[i]["t_min"])
                                                            for i in subset)))
+                # what the displaced surface reaches, measured as on the solid route (reported
+                # only: this route keeps its candidates, the loop judges them by their stress)
+                reached = [float(np.min(offset_solid.reached_thickness_mm(
+                    v + disp, f, np.asarray(axis.points)[comps[i]["medial"]]))) for i in subset]
+                info.update(reached_min_mm=float(min(reached)),
+                            reached_over_target=float(min(r / comps[i]["t_t"] for r, i in
+                                                          zip(reached, subset))))
                 out.append(Candidate(
                     kind=self.kind, description=desc, region_vertices=region,
                     displacement=disp, added_volume_mm3=mesh_volume_mm3(v + disp, f) - vol0,
