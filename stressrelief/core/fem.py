@@ -234,6 +234,7 @@ class Model:
         self._qp_L, _ = tet_rule("tet4")
         self._factors_cache = None
         self.last_solver_choice = []
+        self.last_solver_plan = []
 
     @property
     def K(self):
@@ -484,6 +485,7 @@ class Model:
             out.append(sol)
             report(progress, "stress recovery", (k + 1) / len(cases))
         self.last_solver_choice = list(solver.choice)
+        self.last_solver_plan = list(solver.plan_log)
         return out
 
     def recover(self, displacement, case=None):

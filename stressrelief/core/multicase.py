@@ -45,10 +45,27 @@ class MultiCaseSolver:
     * otherwise: |union| dense back-substitutions in blocks (0.02-0.05 s per column at 200k dofs,
       measured per run), which pays only for a few dozen differing dofs.
 
+    Cost model (seconds, checked against measurements by ``bench/analysis.py``, which prints
+    ``plan_log``: predicted and measured time of each factorization):
+
+    * one factorization: F / r, F the flops CHOLMOD's symbolic analysis of the node graph gives
+      before any numeric work (:meth:`predicted_flops`), r the flop rate measured on this
+      solver's last factorization (before the first: a quarter of the dense product rate);
+      once one plain factorization was measured, its time;
+    * sharing m differing dofs with a base: (m²·h + m³/3) / r + (2/3) m³ / r_dense
+      (:meth:`_trailing_cost`); without the ctypes binding m + 2 dense solve columns at the
+      measured column time.
+
     A case joins the shared set only while the extra work it adds costs less than the
-    factorization it saves (flop model above with this machine's measured dense rate, or the
-    measured column time); the others get the same treatment with the next base. ``choice``
+    factorization it saves; the others get the same treatment with the next base. ``choice``
     records what was done per distinct fixed set.
+
+    Measured on the 30 mm cube (13 default cases, 166k dofs, loaded 2-core machine): the rest
+    orientations fix whole faces and differ from every other case by 3.5k-5.0k dofs, the grip
+    cases by 0.8k-2.9k; the planner shares only each grip's pressure case with its gravity case
+    (Ω 0.8k-1.1k dofs, 0.5-1.0 s CPU each, against 21-30 s CPU per factorization) and factors
+    the other 8 fixed sets: 208 s CPU in all. Separate factorizations of all 13 would cost
+    more (on the 73k-dof cube: 96 s CPU against 68 s for the plan, one case 8.2 s).
     """
 
     def __init__(self, K, backend=None, near_nullspace_fn=None, block=64, max_extra=6000,
@@ -60,6 +77,7 @@ class MultiCaseSolver:
         # fill-reducing order of all nodes (array or Future), restricted to each case's free
         # nodes; None: METIS on each case's free nodes
         self.node_order = node_order
+        self.order_stats = getattr(node_order, "stats", {})  # filled by the ordering thread
         self.n = K.shape[0]
         self.backend = default_backend() if backend is None else backend
         self.near_nullspace_fn = near_nullspace_fn  # free-dof mask -> (n_free, 6) modes
@@ -70,6 +88,7 @@ class MultiCaseSolver:
         self.factor_time = None       # measured seconds of this solver's last plain factorization
         self.factor_rate = None       # measured flop/s of the last CHOLMOD factorization
         self.choice = []              # per distinct fixed set: "factor" or "shared(...)"
+        self.plan_log = []            # per factorization: route, cases, predicted/measured s
         self.n_factorizations = 0
         self.timings_s = {"factorize": 0.0, "solve": 0.0}
         self._nodes_graph = None
@@ -175,14 +194,31 @@ class MultiCaseSolver:
             return self.factor_rate
         return dense_flop_rate() / 4.0
 
+    #: flops of the dof-level factor per flop of the node-graph factor (3×3 blocks: at most
+    #: 27; measured 25.4 on the 73k-dof cube)
+    DOF_PER_NODE_FLOPS = 25.4
+
+    def predicted_flops(self, n_free):
+        """Flops of one factorization before any numeric work: CHOLMOD's symbolic analysis of
+        the node graph (done with the ordering, :func:`node_blocks.start_node_order`) times
+        ``DOF_PER_NODE_FLOPS`` and (free / all dofs)², as nested dissection's n²; without it
+        the model 2.5 n² (METIS on 3-D tet10 meshes: 2.3 n² flops at 46k dofs, 4.0 n² at
+        210k)."""
+        stats = self.order_stats
+        if "node_flops" not in stats and hasattr(self.node_order, "result"):
+            self.node_order.result()
+        if stats.get("node_flops"):  # that of all nodes; fixed ones scale it as n² does
+            return self.DOF_PER_NODE_FLOPS * stats["node_flops"] * (n_free / self.n) ** 2
+        return 2.5 * float(n_free) ** 2
+
     def _factor_time_estimate(self, n_free):
-        """Seconds of one more factorization: the hint, the last measured one, or the flop
-        model (METIS on 3-D tet10 meshes: 2.3 n² flops at 46k dofs, 4.0 n² at 210k)."""
+        """Seconds of one more factorization: the hint, the last measured one, or the
+        predicted flops (:meth:`predicted_flops`) at the sparse rate."""
         if self.factor_time_hint:
             return self.factor_time_hint
         if self.factor_time is not None:
             return self.factor_time
-        return 2.5 * float(n_free) ** 2 / self._sparse_rate()
+        return self.predicted_flops(n_free) / self._sparse_rate()
 
     def _trailing_cost(self, m, n_free):
         """Seconds that keeping m dofs last adds: the Schur rows (m²·h flops, h = 2 n^(2/3);
@@ -230,7 +266,16 @@ class MultiCaseSolver:
                 omega, union, chosen, pending = self._plan_trailing(base, pending)
                 if not chosen:
                     omega = None
+            n_free = self.n - int(np.count_nonzero(base))
+            predicted = self._factor_time_estimate(n_free)
+            if omega is not None:
+                predicted += self._trailing_cost(int(np.count_nonzero(omega)), n_free)
             free, f = self._factor(base, omega)
+            self.plan_log.append({"route": "factor" if omega is None else
+                                  f"factor + Schur of {int(np.count_nonzero(omega))} dofs",
+                                  "cases": 1 + len(chosen), "predicted_s": predicted,
+                                  "measured_s": f.time_s, "flops": getattr(f, "flops", 0.0),
+                                  "predicted_flops": self.predicted_flops(n_free)})
             if getattr(f, "flops", 0) > 0:
                 self.factor_rate = f.flops / max(f.time_s, 1e-9)
             if not chosen:

@@ -127,7 +127,7 @@ class NodeBlocks:
         return A
 
 
-def node_order(graph):
+def node_order(graph, stats=None):
     """Fill-reducing order (n,) of a symmetric node graph (CSR; only the pattern is used):
     METIS through CHOLMOD's analysis, postordered.
 
@@ -164,6 +164,8 @@ def node_order(graph):
         perm_ptr = ctypes.c_void_p.from_address(L + CholmodC.F_PERM).value
         buf = (ctypes.c_char * (8 * n)).from_address(perm_ptr)
         perm = np.frombuffer(buf, dtype=np.int64, count=n).copy()
+        if stats is not None:  # the node-level factor's flops and nonzeros, from the analysis
+            stats["node_flops"] = ctypes.c_double.from_address(addr + CholmodC.OFF_FL).value
         lib.lib.cholmod_l_free_factor(ctypes.byref(ctypes.c_void_p(L)), common)
     finally:
         lib.lib.cholmod_l_finish(common)
@@ -171,8 +173,11 @@ def node_order(graph):
 
 
 def start_node_order(graph):
-    """:func:`node_order` in a background thread; returns a Future (``.result()``)."""
+    """:func:`node_order` in a background thread; returns a Future (``.result()``) whose
+    ``stats`` dict gets the symbolic analysis' flop count of the node-graph factor."""
     pool = concurrent.futures.ThreadPoolExecutor(max_workers=1)
-    future = pool.submit(node_order, graph)
+    stats = {}
+    future = pool.submit(node_order, graph, stats)
+    future.stats = stats  # filled when it is done: "node_flops" (with the ctypes binding)
     pool.shutdown(wait=False)
     return future

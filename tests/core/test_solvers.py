@@ -275,3 +275,18 @@ def test_plain_python_without_scikit_sparse_warns_and_iterates(tmp_path):
     ref = model.solve(np.flatnonzero(nodes[:, 0] < 1e-9), gravity=(0.0, 0.0, -9.81))
     u = np.load(out)
     assert np.linalg.norm(u - ref.displacement) < 1e-6 * np.linalg.norm(ref.displacement)
+
+
+@pytest.mark.parametrize("size", [(6, 3, 3), (10, 4, 4)])
+def test_symbolic_analysis_predicts_the_factorization_flops(size):
+    """The planner's flops, known before numeric work (node-graph analysis x 25.4), within 25 %
+    of what CHOLMOD's analysis of the dof-level matrix it factors reports, on two boxes and a
+    fixed face (the factor is of the free dofs only)."""
+    if solvers.cholmod_c() is None:
+        pytest.skip("needs the CHOLMOD ctypes binding")
+    nodes, tets = structured.box_tet10(tuple(3.0 * s for s in size), size)
+    model = fem.Model(nodes, tets, fem.Material(E=3000.0, nu=0.35, density=1200.0))
+    model.solve(np.flatnonzero(nodes[:, 2] < 1e-9), gravity=(0.0, 0.0, -9.81))
+    plan = model.last_solver_plan[0]
+    assert plan["flops"] > 0
+    assert 0.75 < plan["predicted_flops"] / plan["flops"] < 1.25, plan

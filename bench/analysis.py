@@ -1,0 +1,179 @@
+# SPDX-License-Identifier: LGPL-2.1-or-later
+"""Benchmark of the whole default analysis against one load case and one CalculiX solve.
+
+Per shape, in one child process each (so the peak memory is that shape's), same run:
+
+* the seconds of every stage of ``analysis.analyze`` with the default options (rest
+  orientations, grips, TetGen, FEM of every case, results) and the peak resident memory;
+* one load case (the first rest orientation) on the same mesh with our FEM: assembly, solve,
+  stress recovery;
+* CalculiX (``ccx``, 2 threads) on the same mesh and case: whole process wall time and peak RSS;
+* the solver planner's predicted against measured seconds of each factorization
+  (``fem.Model.last_solver_plan``, see :class:`multicase.MultiCaseSolver`).
+
+Printed ratios: whole analysis / one case, whole analysis / ccx. Shapes: the 30 mm cube, the
+L-bracket of ``bench/fem_vs_ccx.py``, bunny, dragon and human from ``../shared/models`` scaled
+to 100 mm, and the demo's two examples (the ball-on-neck figure of ``tools/demo.py`` built with
+manifold3d, and ``examples.weak_figure`` with the demo's options).
+
+    /usr/bin/python3 bench/analysis.py [--shapes cube,bracket,...] [--no-ccx]
+"""
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if ROOT not in sys.path:
+    sys.path.insert(0, ROOT)
+
+from stressrelief import _paths  # noqa: E402
+
+_paths.add_site_packages()
+
+import numpy as np  # noqa: E402
+
+MODELS = os.path.join(ROOT, "..", "shared", "models")
+SHAPES = ("cube", "bracket", "bunny", "dragon", "human", "figure", "weak_figure")
+#: (orientations, grips, mesh size mm) where a shape's benchmark uses the demo's options
+DEMO_OPTIONS = {"figure": (3, 3, 3.0), "weak_figure": (1, 2, 10.0)}
+
+
+def _figure():
+    """The demo's figure (tools/demo.py): 40×40×6 mm base, r 3 mm neck 30 mm, r 12 mm head."""
+    import manifold3d as m3
+
+    from stressrelief.core.surface import Surface
+
+    bx, by, bz = 40.0, 40.0, 6.0
+    base = m3.Manifold.cube((bx, by, bz))
+    neck = m3.Manifold.cylinder(31.0, 3.0, 3.0, 48).translate((bx / 2, by / 2, bz - 0.5))
+    head = m3.Manifold.sphere(12.0, 64).translate((bx / 2, by / 2, bz + 30.0 + 12.0 - 1.0))
+    mesh = (base + neck + head).to_mesh()
+    return Surface(np.asarray(mesh.vert_properties[:, :3], dtype=np.float64),
+                   np.asarray(mesh.tri_verts, dtype=np.int64))
+
+
+def shape_surface(name):
+    """(Surface in mm, note) of a benchmark shape."""
+    from stressrelief.core import examples, intake
+    from stressrelief.core.surface import Surface
+
+    if name == "cube":
+        return examples.solid_block((30.0, 30.0, 30.0)), "30 mm cube"
+    if name == "bracket":
+        sys.path.insert(0, os.path.join(ROOT, "bench"))
+        from fem_vs_ccx import bracket_surface
+
+        return Surface(*bracket_surface()), "L-bracket 100x60x68 mm"
+    if name == "figure":
+        return _figure(), "demo figure"
+    if name == "weak_figure":
+        return examples.weak_figure(max_edge_mm=4.5), "demo weak figure"
+    v, f = intake.load_file(os.path.join(MODELS, name + ".stl"))
+    v = np.asarray(v, dtype=np.float64)
+    v = (v - v.min(axis=0)) * (100.0 / float(np.ptp(v, axis=0).max()))
+    surf = intake.validate(v, f)
+    return surf, f"{name} at 100 mm"
+
+
+def worker(name, with_ccx):
+    """One shape: analysis, one case, ccx; returns a dict (printed as JSON by the child)."""
+    from stressrelief.core import analysis, calculix, fem
+
+    surf, note = shape_surface(name)
+    options = analysis.AnalysisOptions()
+    if name in DEMO_OPTIONS:
+        o, g, h = DEMO_OPTIONS[name]
+        options = analysis.AnalysisOptions(orientations=o, grips=g, mesh_size_mm=h)
+    captured = {}
+    solve_specs = analysis.solve_specs
+
+    def capture(*args, **kwargs):  # keep the model for its planner log
+        model, sols = solve_specs(*args, **kwargs)
+        captured["model"] = model
+        return model, sols
+
+    analysis.solve_specs = capture
+    t0 = time.perf_counter()
+    result = analysis.analyze(surf, options)
+    whole = time.perf_counter() - t0
+    analysis.solve_specs = solve_specs
+    peak_analysis_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    tm, material = result.tetmesh, result.material
+    spec = result.cases[0].load
+    t0 = time.perf_counter()
+    model = fem.Model(tm.nodes, tm.tets, material)
+    one = model.solve(spec.fixed, gravity=tuple(spec.gravity), face_tractions=spec.face_tractions)
+    one_s = time.perf_counter() - t0
+    out = {"shape": name, "note": note, "dofs": int(result.n_dofs), "cases": len(result.cases),
+           "stages_s": {k: float(v) for k, v in result.timings_s.items()},
+           "whole_s": whole, "one_case_s": one_s, "one_case_stages_s": {
+               "assembly": model.timings_s["assembly"], **one.timings_s},
+           "peak_analysis_mb": peak_analysis_mb,
+           "plan": captured["model"].last_solver_plan,
+           "choice": captured["model"].last_solver_choice}
+    if with_ccx:
+        with tempfile.TemporaryDirectory() as work:
+            sol = calculix.solve(work, tm.nodes, tm.tets, material, spec.fixed,
+                                 gravity=tuple(spec.gravity), timeout_s=7200.0, threads=2)
+        ref = one.displacement
+        out.update(ccx_s=sol.run.wall_s, ccx_peak_mb=sol.run.peak_rss_mb,
+                   ccx_rel_diff_u=float(np.linalg.norm(sol.displacement - ref)
+                                        / np.linalg.norm(ref)) if spec.face_tractions is None
+                   else None)
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--shapes", default=",".join(SHAPES))
+    ap.add_argument("--no-ccx", action="store_true")
+    ap.add_argument("--worker", help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.worker:
+        print("RESULT " + json.dumps(worker(args.worker, not args.no_ccx)), flush=True)
+        return 0
+    load = os.getloadavg()[0]
+    print(f"bench/analysis.py: load average {load:.1f} on {os.cpu_count()} cores at start "
+          "(ratios are within one run, per shape)", flush=True)
+    for name in args.shapes.split(","):
+        cmd = [sys.executable, os.path.abspath(__file__), "--worker", name]
+        if args.no_ccx:
+            cmd.append("--no-ccx")
+        p = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        line = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")]
+        if p.returncode or not line:
+            print(f"{name}: failed: {p.stderr.strip().splitlines()[-1:]}", flush=True)
+            continue
+        print_result(json.loads(line[0][7:]))
+    return 0
+
+
+def print_result(r):
+    st = r["stages_s"]
+    stages = ", ".join(f"{k} {v:.1f}" for k, v in st.items() if k != "total")
+    print(f"\n{r['shape']} ({r['note']}): {r['dofs']} dofs, {r['cases']} cases", flush=True)
+    print(f"  analysis stages s: {stages}")
+    print(f"  whole analysis {r['whole_s']:.1f} s, peak {r['peak_analysis_mb']:.0f} MB | one case "
+          f"{r['one_case_s']:.1f} s ({', '.join(f'{k} {v:.1f}' for k, v in r['one_case_stages_s'].items())})"  # noqa: E501
+          f" | analysis / one case = {r['whole_s'] / r['one_case_s']:.2f}x")
+    if "ccx_s" in r:
+        diff = r.get("ccx_rel_diff_u")
+        print(f"  ccx one case {r['ccx_s']:.1f} s, peak {r['ccx_peak_mb']:.0f} MB | analysis / ccx "
+              f"= {r['whole_s'] / r['ccx_s']:.2f}x | peak analysis / ccx = "
+              f"{r['peak_analysis_mb'] / r['ccx_peak_mb']:.2f}"
+              + (f" | |u_ours - u_ccx| / |u| = {diff:.1e}" if diff is not None else ""))
+    for p in r["plan"]:
+        print(f"  planner: {p['route']} for {p['cases']} case(s): predicted {p['predicted_s']:.1f}"
+              f" s, measured {p['measured_s']:.1f} s ({p['flops'] / 1e9:.0f} Gflop)")
+    sys.stdout.flush()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
