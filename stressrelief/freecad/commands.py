@@ -130,7 +130,29 @@ class MedialAxis(BaseCommand):
     CALL = "stressrelief.medial_axis({obj})"
 
 
-COMMANDS = [Tetrahedralize, Analyze, Correct, Thicken, MedialAxis]
+class AddStrut(BaseCommand):
+    """Ctrl+click two points on one object in the 3D view, then run: a strut joins them."""
+
+    NAME = "AddStrut"
+    MENU_TEXT = "Add strut"
+    TOOLTIP = ("Join two points picked on the selected object (Ctrl+click both) with a strut whose "
+               "ends blend into the surface; adds <name>_strut (Stava et al. 2012, section 4.3)")
+
+    def Activated(self):
+        sel = FreeCADGui.Selection.getSelectionEx()
+        picked = [p for s in sel for p in s.PickedPoints]
+        if len(sel) != 1 or len(picked) != 2 or self.target(sel[0].Object) is None:
+            taskpanels.report_error(f"{self.MENU_TEXT}: Ctrl+click two points on one Part solid "
+                                    f"or Mesh object ({len(picked)} points picked on "
+                                    f"{len(sel)} objects)")
+            return
+        obj = sel[0].Object
+        ref = f"App.getDocument({obj.Document.Name!r}).getObject({obj.Name!r})"
+        p1, p2 = (tuple(round(float(c), 6) for c in p) for p in picked)
+        taskpanels.run_recorded("stressrelief", f"stressrelief.add_strut({ref}, {p1}, {p2})")
+
+
+COMMANDS = [Tetrahedralize, Analyze, Correct, Thicken, MedialAxis, AddStrut]
 
 
 def register():
