@@ -484,7 +484,7 @@ def run_task(job, outdir, timeout_s=None, memory_limit_mb=None, python=None):
     """The Dask task: run ``job`` (a :class:`Job` or its dict) in a fresh process and return
     its summary row; writes ``OUTDIR/<name>/result.json``. Never raises for the model's own
     faults (they are the row's ``error``)."""
-    from stressrelief.core.surface import python_executable
+    from stressrelief.core.ftetwild import python_executable
 
     job = job if isinstance(job, Job) else Job(**job)
     python = python or python_executable()
@@ -637,8 +637,7 @@ def _start_cluster(workers, scheduler):
         return client, None
     _spawn_with_python()
     dashboard = ":0" if _has_bokeh() else None
-    with dask.config.set({"distributed.scheduler.allowed-failures": 0,
-                          "distributed.worker.daemon": False}):
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                dashboard_address=dashboard, memory_limit=0,
                                silence_logs=logging.ERROR, host="127.0.0.1")
@@ -649,7 +648,7 @@ def _spawn_with_python():
     """Inside FreeCAD ``sys.executable`` is FreeCAD itself: spawn the workers with Python."""
     import multiprocessing
 
-    from stressrelief.core.surface import python_executable
+    from stressrelief.core.ftetwild import python_executable
 
     exe = python_executable()
     if os.path.realpath(exe) != os.path.realpath(sys.executable):

@@ -189,7 +189,8 @@ def test_killed_and_hung_models_fail_alone_and_resume_completes_them(library, lo
                                                                        tmp_path):
     """A model process SIGKILLed mid-run, one that hangs (SIGSTOP) past --timeout and a Dask
     worker SIGKILLed while it runs a model each give one failed row; the others finish;
-    --resume re-runs only those three, and the summary then equals the uninterrupted run's."""
+    --resume re-runs only those three (once killed, client and cluster, after its first model:
+    nothing finished is lost), and the summary then equals the uninterrupted run's."""
     names = ("bunny_60mm", "dragon_60mm", "spot_60mm", "bob_60mm", "fertility_60mm")
     with open(library) as fh:
         lines = fh.read().splitlines()
@@ -224,13 +225,31 @@ def test_killed_and_hung_models_fail_alone_and_resume_completes_them(library, lo
             os.kill(pid, 0)
     kept_mtime = os.path.getmtime(os.path.join(outdir, names[3], "result.json"))
 
+    # the client killed (with its LocalCluster) as soon as the summary it rewrites after each
+    # model shows the resumed run's first one: that result stays, the next --resume keeps it
+    proc = _batch([manifest, "-o", outdir, "--workers", "1", "--resume", *OPTIONS], wait=False)
+    try:
+        while _summary_status(outdir, names[0]) != "ok":
+            assert proc.poll() is None, proc.communicate()
+            time.sleep(0.1)
+    finally:
+        _kill(proc)
+    rows = _rows(outdir)
+    assert [rows[n]["status"] for n in names] == ["ok", "pending", "pending", "ok", "ok"]
     rc, out, err = _batch([manifest, "-o", outdir, "--workers", "2", "--resume", *OPTIONS])
     assert rc == 0, err
-    assert err.count("(kept)") == 2 and "batch: 3 model(s)" in err, err
+    assert err.count("(kept)") == 3 and "batch: 2 model(s)" in err, err
     assert os.path.getmtime(os.path.join(outdir, names[3], "result.json")) == kept_mtime
     resumed = _comparable(_rows(outdir))
     reference = _comparable(_rows(local_run[0]))
     assert resumed == {n: reference[n] for n in names}
+
+
+def _summary_status(outdir, name):
+    try:
+        return _rows(outdir)[name]["status"]
+    except (OSError, KeyError):
+        return None
 
 
 def _free_port():
