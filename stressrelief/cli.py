@@ -36,6 +36,11 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_INPUT, f"{PROG}: error: {message} (see '{self.prog} --help')\n")
 
 
+def _repair(args):
+    """``--repair`` with its ``--repair-timeout`` budget (s), or False."""
+    return args.repair_timeout if args.repair else False
+
+
 def _positive_float(text):
     try:
         v = float(text)
@@ -63,8 +68,10 @@ def _add_model_options(p):
     p.add_argument("--mesh-size", type=_positive_float, metavar="MM",
                    help="target tet edge length in mm (default: automatic budget)")
     p.add_argument("--repair", action="store_true",
-                   help="rebuild a valid closed surface with fTetWild instead of failing on "
-                        "holes, self-intersections or non-manifold edges")
+                   help="mend holes, self-intersections or non-manifold edges instead of "
+                        "failing: locally (MeshFix) first, fTetWild as the last resort")
+    p.add_argument("--repair-timeout", type=_positive_float, metavar="S", default=300.0,
+                   help="time budget of the fTetWild last resort of --repair (default 300 s)")
     p.add_argument("--object", metavar="NAME",
                    help="FCStd only: the Part or Mesh object to use (Name or Label)")
     p.add_argument("--body", type=_positive_int, metavar="N",
@@ -195,7 +202,7 @@ def cmd_tetra(args):
 
     _check_output(args.output, TET_OUTPUT_EXTENSIONS)
     tm = stressrelief.tetrahedralize_file(args.model, mesh_size=args.mesh_size,
-                                          repair=args.repair, body=args.body,
+                                          repair=_repair(args), body=args.body,
                                           object_name=args.object, progress=_progress(args))
     tetmesh.write(args.output, tm)
     summary = tm.summary()
@@ -227,7 +234,7 @@ def cmd_analyze(args):
     options = analysis_options(args)
     analysis.check_options(options)  # bad --material / --lambda before any meshing
     progress = _progress(args)
-    surf = stressrelief.surface_of(args.model, mesh_size=args.mesh_size, repair=args.repair,
+    surf = stressrelief.surface_of(args.model, mesh_size=args.mesh_size, repair=_repair(args),
                                    body=args.body, object_name=args.object, progress=progress)
     result = analysis.analyze(surf, options, progress=progress)
     data = result.to_json()
@@ -266,7 +273,7 @@ def cmd_correct(args):
     if args.report:
         os.makedirs(args.report, exist_ok=True)
     progress = _progress(args)
-    surf = stressrelief.surface_of(args.model, mesh_size=args.mesh_size, repair=args.repair,
+    surf = stressrelief.surface_of(args.model, mesh_size=args.mesh_size, repair=_repair(args),
                                    body=args.body, object_name=args.object, progress=progress)
     result = stressrelief.correct_result(surf, options, methods=methods,
                                          max_iterations=args.max_iterations, progress=progress)

@@ -96,8 +96,9 @@ def prepare_surface(vertices, faces, repair=False, body=None, progress=None):
     """
     from stressrelief.core import surface
 
-    if repair:
-        return surface.repair(vertices, faces, progress=progress, body=body)
+    if repair:  # True, or the repair's time budget in seconds (``--repair-timeout``)
+        budget = {} if repair is True else {"timeout_s": float(repair)}
+        return surface.repair(vertices, faces, progress=progress, body=body, **budget)
     return surface.validate(vertices, faces, body=body)
 
 

@@ -56,7 +56,8 @@ pip_target() { "$FC_PY" -m pip install -q --disable-pip-version-check --no-deps 
 # name:import-name pairs, versions pinned to what the tests were run with
 PIP_PKGS=("trimesh==5.2.4:trimesh" "manifold3d==3.5.5:manifold3d" "tetgen==0.8.4:tetgen"
           "pytetwild==0.4.2:pytetwild.pytetwild" "rtree==1.4.1:rtree" "pyamg==4.2.3:pyamg"
-          "fast-simplification==0.2.0:fast_simplification" "networkx==3.4.2:networkx")
+          "fast-simplification==0.2.0:fast_simplification" "networkx==3.4.2:networkx"
+          "pymeshfix==0.18.1:pymeshfix")
 todo=()
 for entry in "${PIP_PKGS[@]}"; do
   spec="${entry%%:*}"; mod="${entry##*:}"

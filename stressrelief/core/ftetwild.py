@@ -117,7 +117,7 @@ def _ftetwild_child(in_npz, out_npz):
     os.replace(tmp, out_npz)  # the parent never sees a half-written file
 
 
-def _run_ftetwild_child(v, f, params, progress, stage, est):
+def _run_ftetwild_child(v, f, params, progress, stage, est, timeout_s=None):
     """Run fTetWild in a child Python process; report progress; kill it on cancel.
 
     pytetwild keeps the GIL for the whole call, so in a thread neither the progress callback nor
@@ -144,8 +144,12 @@ def _run_ftetwild_child(v, f, params, progress, stage, est):
                         break
                     except subprocess.TimeoutExpired:
                         pass
-                    frac = 0.95 * (1.0 - np.exp(-(time.perf_counter() - t0) / est))
-                    report(progress, stage, frac)
+                    elapsed = time.perf_counter() - t0
+                    if timeout_s is not None and elapsed > timeout_s:
+                        raise InputError(f"fTetWild did not finish within {timeout_s:g} s; "
+                                         "allow it longer with --repair-timeout, or repair the "
+                                         "model in a mesh editor.", defect="repair_timeout")
+                    report(progress, stage, 0.95 * (1.0 - np.exp(-elapsed / est)))
             finally:
                 if proc.poll() is None:  # cancelled or interrupted: never leave it running
                     proc.kill()
@@ -166,15 +170,16 @@ def _run_ftetwild_child(v, f, params, progress, stage, est):
 
 def ftetwild_tets(vertices, faces, edge_length_mm=None, epsilon_rel=2e-3, num_opt_iter=10,
                   stop_energy=20.0, progress=None, stage="fTetWild", expected_s=None,
-                  num_threads=1, in_process=False):
+                  num_threads=1, in_process=False, timeout_s=None):
     """Run fTetWild with bounded effort; return (nodes (N,3) mm, tets (M,4) positive orientation).
 
     Bounded effort: envelope ``epsilon_rel`` = 2e-3 of the bbox diagonal (fTetWild default 1e-3),
     at most ``num_opt_iter`` = 10 optimisation passes (default 80) and stop energy 20 (default
     10). fTetWild runs in a child process (:func:`_run_ftetwild_child`), so ``progress`` gets
     an estimated fraction meanwhile and can cancel it, and a crash of fTetWild (it segfaults on
-    a single triangle) is an InputError instead of the end of FreeCAD. ``in_process`` makes the
-    same call here (no progress, no cancel; the tests compare). fTetWild itself is not
+    a single triangle) is an InputError instead of the end of FreeCAD. ``timeout_s`` (child
+    only) kills it after that many seconds (InputError ``repair_timeout``). ``in_process``
+    makes the same call here (no progress, no cancel; the tests compare). fTetWild itself is not
     bit-reproducible: repeated runs on one input differ by a few % in tet count.
     """
     v = np.ascontiguousarray(vertices, dtype=np.float64)
@@ -192,7 +197,7 @@ def ftetwild_tets(vertices, faces, edge_length_mm=None, epsilon_rel=2e-3, num_op
                              defect="repair_failed") from err
     else:
         _ftetwild_module()  # a missing install is reported here, not as a child crash
-        nodes, tets = _run_ftetwild_child(v, f, params, progress, stage, est)
+        nodes, tets = _run_ftetwild_child(v, f, params, progress, stage, est, timeout_s)
     nodes = np.asarray(nodes, dtype=np.float64)
     tets = np.asarray(tets, dtype=np.int64)
     if len(tets) == 0:

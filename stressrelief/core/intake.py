@@ -11,13 +11,16 @@ Units: mm for lengths, mm² for areas, mm³ for volumes.
 """
 
 import os
+import warnings
 
 import numpy as np
 
+from .cavities import bodies_of_shells, shell_volumes, shells
 from .errors import InputError
 from .intersections import self_intersections
 from .mesh_topology import (
-    bodies,
+    clean_faces,
+    close_triangle_holes,
     compact,
     drop_degenerate,
     edge_table,
@@ -50,7 +53,10 @@ def load_file(path):
     import trimesh
 
     try:
-        mesh = trimesh.load(path, force="mesh", process=False)
+        # NaN or huge coordinates make trimesh's bookkeeping warn: the answer is one line below
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            mesh = trimesh.load(path, force="mesh", process=False)
         vertices = np.asarray(mesh.vertices, dtype=np.float64).reshape(-1, 3)
         faces = np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3)
     except Exception as err:  # trimesh raises many types on garbage; the user needs one line
@@ -60,13 +66,27 @@ def load_file(path):
     if len(faces) == 0 or len(vertices) == 0:
         raise InputError(f"No triangles found in {path}; export the model again as a "
                          "triangle mesh.", defect="empty")
-    if not np.isfinite(vertices).all() or faces.min() < 0 or faces.max() >= len(vertices):
-        raise InputError(f"{path} holds invalid coordinates or indices; export it again.",
+    _refuse_not_numbers(vertices, os.path.basename(path))
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise InputError(f"{path} holds face indices that point to no vertex; export it again.",
                          defect="unreadable")
     return vertices, faces
 
 
-def merge_vertices(vertices, faces, tolerance_rel=1e-9):
+def _refuse_not_numbers(vertices, what="The mesh"):
+    """One line if any coordinate is NaN or infinite (a broken export)."""
+    bad = ~np.isfinite(vertices)
+    if bad.any():
+        n = int(bad.any(axis=1).sum())
+        raise InputError(f"{what} has {n} vertices whose coordinates are not numbers (NaN or "
+                         "infinite); export the model again.", defect="unreadable")
+
+
+#: vertices closer than this × the bounding-box diagonal are one vertex
+MERGE_TOLERANCE_REL = 1e-9
+
+
+def merge_vertices(vertices, faces, tolerance_rel=MERGE_TOLERANCE_REL):
     """Merge vertices closer than ``tolerance_rel`` × bbox diagonal (grid snapping).
 
     Returns (vertices, faces) with unused vertices removed.
@@ -85,31 +105,45 @@ def validate(vertices, faces, body=None, check_self_intersections=True):
     (1e-9 × bbox diagonal), drop faces with a repeated vertex and duplicate faces, then reject
     open boundary edges (``open``), edges on more than two faces or vertices joining several
     fans (``nonmanifold``), non-orientable surfaces (``nonmanifold``), then re-orient faces
-    consistently and outward per body (an inward mesh is fixed silently), reject bodies with
-    (near-)zero volume (``zero_volume``), self-intersections including overlapping shells
+    consistently per shell: outer walls outward, and the walls of cavities (shells nested inside
+    an odd number of others, :mod:`.cavities`) facing into their cavity, so an inward mesh is
+    fixed silently and a cavity wall is not turned outward; a body is an outer wall with the
+    cavities directly inside it, its volume net of them. Then reject bodies with (near-)zero
+    volume (``zero_volume``), self-intersections including overlapping or crossing shells
     (``self_intersecting``, see :func:`self_intersections`) and several disjoint bodies
-    (``multiple_bodies``) unless ``body`` (1-based, bodies sorted by volume, largest first)
-    picks one. Every rejection is an InputError with a one-line message naming the fix.
+    (``multiple_bodies``, also when an inward-facing shell is not inside the outer one) unless
+    ``body`` (1-based, bodies sorted by net volume, largest first) picks one (with its
+    cavities). Every rejection is an InputError with a one-line message naming the fix.
     """
     vertices = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
     faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     if len(faces) == 0 or len(vertices) == 0:
         raise InputError("The mesh has no triangles; export the model again as a closed "
                          "triangle mesh.", defect="empty")
-    if not np.isfinite(vertices).all() or faces.min() < 0 or faces.max() >= len(vertices):
-        raise InputError("The mesh has invalid coordinates or face indices; export it again.",
+    _refuse_not_numbers(vertices)
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise InputError("The mesh has face indices that point to no vertex; export it again.",
                          defect="unreadable")
-    vertices, faces = merge_vertices(vertices, faces)
-    faces = drop_degenerate(faces)
+    given_vertices, given_faces = vertices, faces
+    vertices, faces = merge_vertices(vertices, faces)  # face rows stay the given ones
+    keep, cleanup = clean_faces(faces)
+    cleanup["unreferenced_vertices"] = int(len(given_vertices) - len(np.unique(given_faces)))
+    cleanup["merged_vertices"] = int(len(np.unique(given_faces)) - len(vertices))
+    repeated = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (
+        faces[:, 0] == faces[:, 2])
+    faces, cleanup["triangle_holes_closed"] = close_triangle_holes(faces[keep], faces[repeated])
     if len(faces) < 4:
         raise InputError("The mesh has fewer than 4 valid triangles, so it cannot enclose a "
                          "volume; export the solid again.", defect="empty")
-    vertices, faces = compact(vertices, faces)
     he, face_of, uniq, inverse, counts = edge_table(faces)
     n_open = int(np.count_nonzero(counts == 1))
     if n_open:
         raise InputError(f"The surface is not watertight: {n_open} open boundary edges (holes); "
                          "close them or run again with --repair.", defect="open")
+    if cleanup["merged_vertices"] and not cleanup["triangle_holes_closed"]:
+        _refuse_volume_change(given_vertices, given_faces[keep], vertices, faces)
+    vertices, faces = compact(vertices, faces)
+    he, face_of, uniq, inverse, counts = edge_table(faces)
     n_nm = int(np.count_nonzero(counts > 2))
     if n_nm:
         raise InputError(f"The surface is non-manifold: {n_nm} edges are shared by more than two "
@@ -123,14 +157,24 @@ def validate(vertices, faces, body=None, check_self_intersections=True):
     if n_nmv:
         raise InputError(f"The surface is non-manifold: {n_nmv} vertices join separate sheets; "
                          "run again with --repair.", defect="nonmanifold")
-    label = bodies(faces, len(vertices))
-    _, label = np.unique(label, return_inverse=True)
-    n_bodies = int(label.max()) + 1
-    vol = np.bincount(label, weights=signed_volumes(vertices, faces), minlength=n_bodies)
-    # outward orientation: a body with negative enclosed volume is inside out
-    inward = vol[label] < 0
-    faces[inward] = faces[inward][:, ::-1]
-    vol = np.abs(vol)
+    shell, n_shells = shells(faces, len(vertices))
+    # shells that cross have no inside and outside of each other: that defect comes first
+    checked = check_self_intersections and n_shells > 1 and body is None
+    if checked:
+        _refuse_self_intersections(vertices, faces)
+    shell_vol = shell_volumes(vertices, faces, shell, n_shells)
+    body_of, cavity, _ = bodies_of_shells(vertices, faces, shell, n_shells)
+    # an outer wall facing inward beside outward ones: a cavity wall outside every other shell
+    # (a whole mesh facing inward is only inside out, and fixed silently)
+    stray = ~cavity & (shell_vol < 0)
+    stray_cavity = bool(stray.any() and (~cavity & (shell_vol > 0)).any())
+    # outer walls face out (positive volume), cavity walls into their cavity (negative)
+    flip = (shell_vol < 0) != cavity
+    faces[flip[shell]] = faces[flip[shell]][:, ::-1]
+    shell_vol = np.where(cavity, -1.0, 1.0) * np.abs(shell_vol)
+    label = body_of[shell]
+    n_bodies = int(body_of.max()) + 1
+    vol = np.bincount(body_of, weights=shell_vol, minlength=n_bodies)  # net of cavities
     rank = np.argsort(-vol, kind="stable")  # rank[k] = body id of the (k+1)-th largest
     if body is not None:
         body = int(body)
@@ -150,19 +194,48 @@ def validate(vertices, faces, body=None, check_self_intersections=True):
     if vol.min() <= 1e-6 * area * diag / n_bodies_kept or vol.min() <= 1e-12 * diag**3:
         raise InputError("The surface encloses (almost) zero volume: it is flat or a sheet; "
                          "model a solid with thickness.", defect="zero_volume")
-    if check_self_intersections:
-        pairs = self_intersections(vertices, faces, max_pairs=1)
-        if len(pairs):
-            n_pairs = len(self_intersections(vertices, faces))
-            overlap = " (overlapping shells)" if n_bodies_kept > 1 else ""
-            where = ", ".join(f"{x:.4g}" for x in vertices[faces[pairs[0]]].mean(axis=(0, 1)))
-            raise InputError(f"The surface intersects itself{overlap}: {n_pairs} triangle pairs "
-                             f"cross or touch (one near {where} mm); run again with --repair.",
-                             defect="self_intersecting")
+    if check_self_intersections and not checked:
+        _refuse_self_intersections(vertices, faces)
+    if stray_cavity and n_bodies_kept > 1:
+        raise InputError(f"The mesh holds {n_bodies} separate bodies, and {int(stray.sum())} of "
+                         f"them face{'s' if stray.sum() == 1 else ''} inward like a cavity wall "
+                         "that is not inside the outer shell; move the cavity inside the part "
+                         "or pick one body with --body N.",
+                         defect="multiple_bodies")
     if n_bodies_kept > 1:
         raise InputError(f"The mesh holds {n_bodies} separate bodies; pick one with --body N "
                          f"(1 = largest, up to {n_bodies}).", defect="multiple_bodies")
-    return Surface(vertices, canonical_faces(faces))
+    return Surface(vertices, canonical_faces(faces), cleanup=cleanup)
+
+
+#: the most a silent clean-up may change the enclosed volume by (relative)
+CLEANUP_VOLUME_RTOL = 1e-9
+
+
+def _refuse_volume_change(given_vertices, given_faces, vertices, faces):
+    """The vertex merge moved the merged vertices by up to its tolerance; refuse it (one line)
+    if that changed the enclosed volume by more than :data:`CLEANUP_VOLUME_RTOL`."""
+    before = float(signed_volumes(given_vertices, given_faces).sum())
+    after = float(signed_volumes(vertices, faces).sum())
+    change = abs(after - before) / max(abs(before), 1e-300)
+    if change > CLEANUP_VOLUME_RTOL:
+        raise InputError(f"Merging the vertices closer than {MERGE_TOLERANCE_REL:g} x the model "
+                         f"size would change its volume by {change:.2g} (relative); the model "
+                         "has detail below that: export it at full precision or scale it up.",
+                         defect="cleanup_refused")
+
+
+def _refuse_self_intersections(vertices, faces):
+    """Raise the one-line ``self_intersecting`` InputError if any two faces cross or touch."""
+    pairs = self_intersections(vertices, faces, max_pairs=1)
+    if len(pairs):
+        n_pairs = len(self_intersections(vertices, faces))
+        shell = shells(faces, len(vertices))[0]
+        overlap = " (overlapping shells)" if shell[pairs[0, 0]] != shell[pairs[0, 1]] else ""
+        where = ", ".join(f"{x:.4g}" for x in vertices[faces[pairs[0]]].mean(axis=(0, 1)))
+        raise InputError(f"The surface intersects itself{overlap}: {n_pairs} triangle pairs "
+                         f"cross or touch (one near {where} mm); run again with --repair.",
+                         defect="self_intersecting")
 
 
 def defect_vertices(vertices, faces):
@@ -177,9 +250,9 @@ def defect_vertices(vertices, faces):
     he, face_of, uniq, inverse, counts = edge_table(faces)
     bad = [uniq[counts != 2].ravel(),
            nonmanifold_vertices(faces, he, face_of, inverse, counts)]
-    label = bodies(faces, int(faces.max()) + 1)
-    _, label = np.unique(label, return_inverse=True)
-    if label.max() > 0:
+    shell, n_shells = shells(faces)
+    if n_shells > 1:  # every body but the one with most faces (cavity walls are in their body)
+        label = bodies_of_shells(vertices, faces, shell, n_shells)[0][shell]
         bad.append(faces[label != np.argmax(np.bincount(label))].ravel())
     if not any(len(b) for b in bad):
         bad.append(faces[self_intersections(vertices, faces)].ravel())

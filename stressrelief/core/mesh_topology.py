@@ -15,19 +15,87 @@ def compact(vertices, faces):
     return vertices[used], inv.reshape(faces.shape).astype(np.int64)
 
 
-def drop_degenerate(faces):
-    """Drop faces with a repeated vertex index, and duplicate faces (same vertex set).
+def clean_faces(faces):
+    """Which faces to keep, and what was dropped: (kept indices (sorted), counts dict).
 
-    A vertex set used an odd number of times keeps one face; an even number of times (a
-    doubled, zero-volume sheet such as a decimation-collapsed fin) keeps none, because the
-    copies cancel each other topologically.
+    - A face with a repeated vertex index has no area: dropped (``degenerate_faces``).
+    - Copies of one triangle (the same vertex set): copies with one orientation are one face
+      written twice (an STL export artefact, a shell doubled on itself), so one is kept
+      (``duplicate_faces`` counts the others); copies of opposite orientation cancel in pairs
+      (a doubled zero-volume sheet such as a decimation-collapsed fin: ``cancelled_faces``).
     """
+    faces = np.asarray(faces, dtype=np.int64)
     ok = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
-    faces = faces[ok]
-    _, first, inv, cnt = np.unique(np.sort(faces, axis=1), axis=0, return_index=True,
-                                   return_inverse=True, return_counts=True)
-    keep = first[cnt % 2 == 1]
-    return faces[np.sort(keep)]
+    idx = np.flatnonzero(ok)
+    f = faces[idx]
+    counts = {"degenerate_faces": int(len(faces) - len(idx)), "duplicate_faces": 0,
+              "cancelled_faces": 0}
+    if len(f) == 0:
+        return idx, counts
+    # orientation against the sorted corner order: smallest corner first, then ascending or not
+    rows = np.arange(len(f))
+    r = np.argmin(f, axis=1)
+    sign = np.where(f[rows, (r + 1) % 3] < f[rows, (r + 2) % 3], 1, -1)
+    _, inv = np.unique(np.sort(f, axis=1), axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    n_plus = np.bincount(inv, weights=sign > 0).astype(np.int64)
+    n_minus = np.bincount(inv, weights=sign < 0).astype(np.int64)
+    net = np.sign(n_plus - n_minus)
+    candidate = (sign == net[inv]) & (net[inv] != 0)
+    # per group the first face of the winning orientation
+    order = np.lexsort((rows, ~candidate, inv))
+    first = order[np.r_[True, inv[order][1:] != inv[order][:-1]]]
+    keep = first[candidate[first]]
+    cancelled = 2 * np.minimum(n_plus, n_minus)
+    counts["cancelled_faces"] = int(cancelled.sum())
+    counts["duplicate_faces"] = int((n_plus + n_minus - cancelled - (net != 0)).sum())
+    return idx[np.sort(keep)], counts
+
+
+def drop_degenerate(faces):
+    """Faces without repeated vertex indices and without copies (see :func:`clean_faces`)."""
+    return np.asarray(faces, dtype=np.int64)[clean_faces(faces)[0]]
+
+
+def close_triangle_holes(faces, degenerate):
+    """Close the triangular holes that dropping degenerate faces left: (faces, count).
+
+    A face whose corners were (a, a, c) stood for a triangle (a, b, c) of the closed surface
+    (an index written wrong); dropping it leaves a boundary loop of exactly three edges through
+    a and c, and that loop has one filling only, the triangle itself (oriented against the
+    loop). Loops not through a dropped face's corners are real holes and stay.
+    """
+    faces = np.asarray(faces, dtype=np.int64)
+    degenerate = np.asarray(degenerate, dtype=np.int64).reshape(-1, 3)
+    if len(degenerate) == 0 or len(faces) == 0:
+        return faces, 0
+    he, _, _, inverse, counts = edge_table(faces)
+    open_he = he[counts[inverse] == 1]
+    if len(open_he) == 0:
+        return faces, 0
+    n = int(max(faces.max(), degenerate.max())) + 1
+    out_deg = np.bincount(open_he[:, 0], minlength=n)
+    succ = np.full(n, -1)
+    simple = out_deg[open_he[:, 0]] == 1  # one way on from each boundary vertex
+    succ[open_he[simple, 0]] = open_he[simple, 1]
+    u = open_he[simple, 0]
+    v = succ[u]
+    w = np.where(v >= 0, succ[np.maximum(v, 0)], -1)
+    loop = (v >= 0) & (w >= 0) & (succ[np.maximum(w, 0)] == u) & (u != w)
+    tri = np.column_stack([u[loop], w[loop], v[loop]])  # against the loop's direction
+    if len(tri) == 0:
+        return faces, 0
+    _, first = np.unique(np.sort(tri, axis=1), axis=0, return_index=True)
+    tri = tri[first]
+    # only loops through the two distinct corners of a dropped face
+    d = np.sort(degenerate, axis=1)
+    pair = np.where((d[:, 0] == d[:, 1])[:, None], d[:, 1:], d[:, :2])
+    key = pair[:, 0] * n + pair[:, 1]
+    s = np.sort(tri, axis=1)
+    hit = (np.isin(s[:, 0] * n + s[:, 1], key) | np.isin(s[:, 1] * n + s[:, 2], key)
+           | np.isin(s[:, 0] * n + s[:, 2], key))
+    tri = tri[hit]
+    return np.vstack([faces, tri]), int(len(tri))
 
 
 def edge_table(faces):

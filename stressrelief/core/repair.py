@@ -1,29 +1,121 @@
 # SPDX-License-Identifier: LGPL-2.1-or-later
-"""Repair of an invalid triangle mesh into a surface that bounds one solid."""
+"""Repair of an invalid triangle mesh into a surface that bounds one solid: local first.
+
+1. Local: MeshFix (Attene 2010, through ``pymeshfix``) removes the triangles that cross or are
+   degenerate and a ring around them, fills the holes that leaves (and the input's own small
+   holes) and fairs the patches; the rest of the surface stays as it was. Chosen over libigl
+   because it is one well-kept wheel for FreeCAD's Python 3.11 / numpy 1.24 and does exactly
+   this local remove-and-fill. The result must pass :func:`intake.validate`.
+2. Only if that fails: fTetWild's envelope (:func:`ftetwild.ftetwild_tets`), a global remesh,
+   under a time budget (``timeout_s``).
+
+The surface returned carries in ``cleanup["repair"]`` the method, its time and the two-sided
+Hausdorff distance (mm) to the input. Lengths in mm.
+"""
+
+import time
 
 import numpy as np
 
+from .cavities import shells
 from .errors import InputError
 from .ftetwild import ftetwild_tets, manifold_tet_set, tet_boundary_faces
 from .intake import merge_vertices, validate
 from .mesh_topology import compact, drop_degenerate
+from .proximity import closest_points, sample_surface
+
+#: fTetWild's budget when none is given (s); chosen, not measured on a family of models (issue
+#: 19 saw fTetWild unfinished after 25 min on a 100k-face scan)
+DEFAULT_TIMEOUT_S = 300.0
 
 
-def repair(vertices, faces, progress=None, body=None):
-    """Make any triangle soup valid: fTetWild envelope, then the boundary of its tet mesh.
+def repair(vertices, faces, progress=None, body=None, timeout_s=DEFAULT_TIMEOUT_S):
+    """Make a triangle soup bound a solid: MeshFix locally, else fTetWild within ``timeout_s``.
 
-    fTetWild (Hu et al. 2020) tetrahedralizes the inside (by generalized winding number) of the
-    input within an envelope of 2e-3 × bbox diagonal, so holes, overlaps, self-intersections and
-    non-manifold parts are resolved. Effort is bounded (see :func:`ftetwild_tets`). The surface
-    returned is the boundary of that tet mesh, checked again by :func:`validate`.
+    MeshFix is tried on a mesh of one connected sheet; its result must validate.
     """
     vertices = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
     faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     if len(faces) == 0:
         raise InputError("The mesh has no triangles to repair; export the model again.",
                          defect="empty")
+    t0 = time.perf_counter()
     vertices, faces = merge_vertices(vertices, faces)
     faces = drop_degenerate(faces)
-    nodes, tets = ftetwild_tets(vertices, faces, progress=progress, stage="repair (fTetWild)")
+    # one connected sheet (a scan with crossings or holes): mend it locally; several shells
+    # that overlap want their union, which is fTetWild's winding-number envelope
+    if shells(faces, len(vertices))[1] == 1:
+        try:
+            return _with_stats(_meshfix(vertices, faces, body), "meshfix", t0, vertices, faces)
+        except InputError:
+            pass
+    t1 = time.perf_counter()
+    budget = None if timeout_s is None else max(1.0, float(timeout_s) - (t1 - t0))
+    nodes, tets = ftetwild_tets(vertices, faces, progress=progress, stage="repair (fTetWild)",
+                                timeout_s=budget)
     v, f = compact(nodes, tet_boundary_faces(manifold_tet_set(tets)))
+    return _with_stats(validate(v, f, body=body), "ftetwild", t0, vertices, faces)
+
+
+def _meshfix(vertices, faces, body):
+    """MeshFix's local repair; every shell kept (a cavity wall is no stray component)."""
+    from .. import _paths
+
+    _paths.add_site_packages()
+    try:
+        import pymeshfix
+    except ImportError as err:
+        raise InputError("pymeshfix is not installed; run tools/setup.sh.",
+                         defect="missing_dependency") from err
+    fix = pymeshfix.MeshFix(np.ascontiguousarray(vertices), np.ascontiguousarray(
+        faces, dtype=np.int32))
+    fix.repair(joincomp=False, remove_smallest_components=False)
+    v, f = np.asarray(fix.points, dtype=np.float64), np.asarray(fix.faces, dtype=np.int64)
+    # MeshFix hands coordinates back rounded to float32 (measured: up to 4e-6 mm at 100 mm);
+    # the vertices it kept get their given coordinates again, so untouched parts stay exact
+    from scipy.spatial import cKDTree
+
+    diag = float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    d, j = cKDTree(vertices).query(v, distance_upper_bound=1e-6 * diag)
+    kept = np.isfinite(d)
+    v[kept] = vertices[j[kept]]
+    if len(f) < 4:
+        raise InputError("MeshFix removed the whole surface.", defect="repair_failed")
     return validate(v, f, body=body)
+
+
+def _with_stats(surf, method, t0, vertices, faces):
+    stats = {"method": method, "seconds": round(time.perf_counter() - t0, 3),
+             "hausdorff_mm": hausdorff_mm(vertices, faces, surf.vertices, surf.faces)}
+    surf.cleanup = dict(surf.cleanup or {}, repair=stats)
+    return surf
+
+
+def hausdorff_mm(vertices_a, faces_a, vertices_b, faces_b, n_samples=5000, seed=0):
+    """Two-sided Hausdorff distance (mm) between two triangle meshes, sampled.
+
+    A face present in both (same corner coordinates) is at distance 0 from the other mesh, so
+    only the faces one mesh has and the other has not are measured: their corners and
+    ``n_samples`` area-weighted points on them, to the other mesh, exactly (trimesh's rtree
+    query for the candidates of the maximum). A local repair is measured at its cost.
+    """
+    va, fa = np.asarray(vertices_a, dtype=np.float64), np.asarray(faces_a, dtype=np.int64)
+    vb, fb = np.asarray(vertices_b, dtype=np.float64), np.asarray(faces_b, dtype=np.int64)
+    _, ids = np.unique(np.vstack([va, vb]), axis=0, return_inverse=True)
+    ids = ids.reshape(-1)
+    key_a = np.sort(ids[:len(va)][fa], axis=1)
+    key_b = np.sort(ids[len(va):][fb], axis=1)
+    both = np.unique(np.vstack([key_a, key_b]), axis=0, return_inverse=True)[1].reshape(-1)
+    only_a = ~np.isin(both[:len(fa)], both[len(fa):])
+    only_b = ~np.isin(both[len(fa):], both[:len(fa)])
+    rng = np.random.default_rng(seed)
+    worst = 0.0
+    for (v1, f1), (v2, f2) in (((va, fa[only_a]), (vb, fb)), ((vb, fb[only_b]), (va, fa))):
+        if len(f1) == 0:
+            continue
+        pts = np.vstack([v1[np.unique(f1)], sample_surface(v1, f1, n_samples, rng)[0]])
+        _, d, _ = closest_points(v2, f2, pts)
+        near_max = d >= 0.5 * d.max()
+        _, d_exact, _ = closest_points(v2, f2, pts[near_max], refine_above=0.0)
+        worst = max(worst, float(d_exact.max()))
+    return worst

@@ -34,6 +34,8 @@ class Surface:
 
     vertices: np.ndarray
     faces: np.ndarray
+    #: what the intake cleaned up silently (counts; see :func:`intake.validate`), or None
+    cleanup: dict = None
 
     def __post_init__(self):
         self.vertices = np.ascontiguousarray(self.vertices, dtype=np.float64)

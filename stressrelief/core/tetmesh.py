@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import mesh_io
+from .cavities import cavity_points
 from .errors import InputError
 from .ftetwild import ftetwild_tets
 from .mesh_topology import edge_table, manifold_pairs
@@ -162,6 +163,7 @@ class TetMesh:
     surface: object = None
     mesh_size_mm: float = None
     switches: str = ""  # the TetGen switches used ("" for fTetWild)
+    cleanup: dict = None  # the input surface's silent intake clean-up (counts), if known
 
     def volume_mm3(self):
         """Volume in mm³: ∫ det J with a degree-3 rule (exact, also for snapped curved tets)."""
@@ -182,6 +184,7 @@ class TetMesh:
                 "max_radius_edge": q["max_radius_edge"], "backend": self.backend,
                 "mesh_size_mm": None if self.mesh_size_mm is None else float(self.mesh_size_mm),
                 "boundary_faces": int(len(self.boundary)), "switches": self.switches,
+                "cleanup": dict(self.cleanup or {}),
                 "timings_s": {k: float(v) for k, v in self.timings_s.items()}}
 
 
@@ -336,6 +339,7 @@ def _tetgen_cascade(surf, mesh_size_mm, radius_edge, min_dihedral_deg, preserve_
     keeps the surface triangles as they are, took 0.4 s.
     """
     vol = abs(surf.volume_mm3)
+    holes = cavity_points(surf.vertices, surf.faces)  # TetGen leaves the cavities empty
     merged, plain, keep = (dict(merge_coplanar=True), dict(merge_coplanar=False),
                            dict(merge_coplanar=False, preserve_surface=True))
     if preserve_surface:
@@ -357,7 +361,7 @@ def _tetgen_cascade(surf, mesh_size_mm, radius_edge, min_dihedral_deg, preserve_
                              preserve_surface=kw.get("preserve_surface", False),
                              merge_coplanar=kw["merge_coplanar"])
         try:
-            nodes, tets4 = _tetgen_tets(surf.vertices, surf.faces, sw)
+            nodes, tets4 = _tetgen_tets(surf.vertices, surf.faces, sw, holes)
         except InputError as err:
             last = err
             continue
@@ -377,7 +381,7 @@ def _tetgen_accepts(surf):
     but TetGen rejects as self-intersections; such a candidate is not used.
     """
     try:
-        _tetgen_tets(surf.vertices, surf.faces, "pQ")
+        _tetgen_tets(surf.vertices, surf.faces, "pQ", cavity_points(surf.vertices, surf.faces))
     except InputError:
         return False
     return True
@@ -389,7 +393,8 @@ def _linear_volume(nodes, tets4):
                            p[:, 3] - p[:, 0]).sum() / 6.0)
 
 
-def _tetgen_tets(v, f, switches):
+def _tetgen_tets(v, f, switches, holes=()):
+    """TetGen's linear tets of the PLC (v, f); ``holes`` (K,3): a point inside each cavity."""
     from .. import _paths
 
     _paths.add_site_packages()
@@ -399,6 +404,8 @@ def _tetgen_tets(v, f, switches):
         with _quiet_stdout():
             gen = tetgen.TetGen(np.ascontiguousarray(v, dtype=np.float64),
                                 np.ascontiguousarray(f, dtype=np.int32))
+            for point in np.asarray(holes, dtype=np.float64).reshape(-1, 3):  # one per cavity
+                gen.add_hole(point)
             out = gen.tetrahedralize(switches=switches)
     except RuntimeError as err:
         raise InputError(f"TetGen failed on this surface ({err}); try --repair.",
@@ -537,7 +544,8 @@ def tetrahedralize(surface, mesh_size_mm=None, backend="tetgen", progress=None, 
     report(progress, "tetrahedralize", 1.0)
     return TetMesh(nodes=nodes10, tets=tets10, n_corners=len(nodes), boundary=boundary,
                    backend=backend, timings_s=timings, surface=analysis,
-                   mesh_size_mm=mesh_size_mm, switches=sw)
+                   mesh_size_mm=mesh_size_mm, switches=sw,
+                   cleanup=getattr(surface, "cleanup", None))
 
 
 def _snap_boundary_midpoints(nodes10, tets10, boundary, snap, max_rounds=10):

@@ -72,6 +72,27 @@ def arrays_to_mesh(vertices, faces):
     return mesh
 
 
+def arrays_to_solid(vertices, faces, tolerance_mm=0.01):
+    """``(vertices, faces)`` of a valid surface -> faceted ``Part.Solid``, cavities kept.
+
+    One Part shell per surface shell (:func:`core.cavities.shells`), so an inner shell is a
+    void of the solid (``Part.makeSolid`` of the shells), not a second solid.
+    """
+    import Part
+
+    from stressrelief.core import cavities
+
+    faces = np.asarray(faces, dtype=np.int64)
+    label, n = cavities.shells(faces, len(vertices))
+    shells = []
+    for k in range(n):  # loop over the (few) shells
+        mesh = arrays_to_mesh(vertices, faces[label == k])
+        shape = Part.Shape()
+        shape.makeShapeFromMesh(mesh.Topology, tolerance_mm)
+        shells.append(Part.Shell(shape.Faces))
+    return Part.makeSolid(Part.Compound(shells)) if n > 1 else Part.Solid(shells[0])
+
+
 def shape_to_arrays(shape, mesh_size_mm=None, label="shape"):
     """Tessellate a Part shape's solids -> ``(vertices, faces)`` in the shape's coordinates.
 

@@ -144,6 +144,88 @@ def test_overlapping_shells_are_self_intersecting(tmp_path, out):
     assert_bad_input(run("tetra", p, "-o", out), "intersect")
 
 
+def hollow_sphere_stl(path):
+    """Icosphere pair, outer R 20 mm, wall 3 mm, the inner wall facing into the cavity."""
+    import trimesh
+
+    o, i = (trimesh.creation.icosphere(3, radius=r) for r in (20.0, 17.0))
+    v, f = combine((o.vertices, o.faces), (i.vertices, i.faces[:, ::-1]))
+    net = o.volume - i.volume
+    return write_stl(path, v, f), net
+
+
+def test_cavity_survives_tetra(tmp_path, out):
+    p, net = hollow_sphere_stl(tmp_path / "hollow.stl")
+    js = tmp_path / "t.json"
+    r = run("tetra", p, "-o", out, "--json", js, "--mesh-size", 4)
+    assert r.returncode == 0, r.stderr
+    # filled, it would be 33.5k mm^3; the STL's 9 significant digits bound the agreement
+    assert json.loads(js.read_text())["volume_mm3"] == pytest.approx(net, rel=1e-6)
+
+
+@pytest.mark.slow
+def test_cavity_survives_analyze(tmp_path):
+    p, net = hollow_sphere_stl(tmp_path / "hollow.stl")
+    js = tmp_path / "a.json"
+    r = run("analyze", p, "--json", js, "--mesh-size", 4, "--orientations", 1, "--grips", 1)
+    assert r.returncode in (0, 1), r.stderr
+    model = json.loads(js.read_text())["model"]
+    assert model["volume_mm3"] == pytest.approx(net, rel=1e-6)
+    assert model["mass_g"] == pytest.approx(1240.0 * net * 1e-6, rel=1e-3)  # PLA
+
+
+# ------------------------------------------- issue 19: what a real file brings, cleaned silently
+def tetra_json(tmp_path, out, name, vertices, faces):
+    js = tmp_path / f"{name}.json"
+    r = run("tetra", write_stl(tmp_path / f"{name}.stl", vertices, faces), "-o", out,
+            "--json", js, "--mesh-size", 5)
+    assert r.returncode == 0, r.stderr
+    assert r.stderr == ""
+    return json.loads(js.read_text())
+
+
+def test_duplicated_faces_are_removed_silently(tmp_path, out):
+    v, f = box()
+    s = tetra_json(tmp_path, out, "dup", v, np.vstack([f, f[[1, 4, 9]]]))
+    assert s["volume_mm3"] == pytest.approx(1000.0, rel=1e-9)
+    assert s["cleanup"]["duplicate_faces"] == 3
+
+
+def test_a_shell_doubled_on_itself_is_kept_once(tmp_path, out):
+    s = tetra_json(tmp_path, out, "doubled", *combine(box(), box()))
+    assert s["volume_mm3"] == pytest.approx(1000.0, rel=1e-9)
+    # an STL is a triangle soup: 72 corners written, 8 vertices kept
+    assert s["cleanup"]["duplicate_faces"] == 12 and s["cleanup"]["merged_vertices"] == 64
+
+
+def test_a_face_with_a_repeated_vertex_is_removed_and_its_hole_closed(tmp_path, out):
+    v, f = box()
+    f[4, 2] = f[4, 0]  # one index written wrong: the face has zero area
+    s = tetra_json(tmp_path, out, "degenerate", v, f)
+    assert s["volume_mm3"] == pytest.approx(1000.0, rel=1e-9)
+    assert s["cleanup"]["degenerate_faces"] == 1 and s["cleanup"]["triangle_holes_closed"] == 1
+
+
+@pytest.mark.parametrize("ext", [".stl", ".bin.stl", ".obj", ".ply", ".off"])
+def test_nan_coordinate_is_one_line_without_warnings(tmp_path, out, ext):
+    import trimesh
+
+    v, f = box()
+    path = tmp_path / f"nan{ext}"
+    if ext == ".stl":
+        v = v.copy()
+        v[3, 1] = np.nan
+        write_stl(path, v, f)
+    else:
+        m = trimesh.Trimesh(v, f, process=False)
+        m.vertices[3, 1] = np.nan
+        data = m.export(file_type=ext.split(".")[-1])
+        path.write_bytes(data if isinstance(data, bytes) else data.encode())
+    r = run("tetra", path, "-o", out)
+    assert_bad_input(r, "not numbers")
+    assert "Warning" not in r.stderr and r.stdout == ""
+
+
 def test_overlapping_shells_repair_to_their_union(tmp_path, out):
     p = write_stl(tmp_path / "overlap.stl", *combine(box(), box(origin=(5, 5, 5))))
     js = tmp_path / "s.json"

@@ -242,6 +242,26 @@ def test_no_false_self_intersections_on_smooth_sphere():
     assert s.volume_mm3 == pytest.approx(ico.volume, rel=1e-12)
 
 
+def test_a_merge_that_would_change_the_volume_is_refused():
+    # a thin plate, one corner written twice 1.4e-8 mm apart (inside the merge tolerance of
+    # 1e-9 x the diagonal); merging moves that corner, and on a 10 um plate that changes the
+    # volume by ~2e-7 relative: refused, the file left as it was
+    for size, refused in (((10.0, 10.0, 10.0), False), ((100.0, 100.0, 0.01), True)):
+        v, f = box(size)
+        corner = 0
+        v2 = np.vstack([v, v[corner] + 1e-10 * np.linalg.norm(size)])
+        f2 = f.copy()
+        first = np.flatnonzero((f == corner).any(axis=1))[0]
+        f2[first][f2[first] == corner] = len(v)
+        if refused:
+            defect, msg = defect_of(v2, f2)
+            assert defect == "cleanup_refused" and "volume" in msg
+        else:
+            s = surface.validate(v2, f2)
+            assert s.cleanup["merged_vertices"] == 1
+            assert s.volume_mm3 == pytest.approx(1000.0, rel=1e-9)
+
+
 def test_flat_zero_volume():
     v = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0.5, 0.5, 0]], dtype=float)
     f = np.array([[0, 1, 4], [1, 2, 4], [2, 3, 4], [3, 0, 4], [0, 2, 1], [0, 3, 2]])
@@ -434,3 +454,44 @@ def test_ftetwild_progress_advances_and_cancel_kills_the_child():
     assert fr == sorted(fr) and 0.0 < fr[-1] < 0.95
     assert all(kids for _, _, kids in seen[2:])
     assert _children() == []  # killed and reaped
+
+
+@pytest.mark.slow
+def test_scan_with_crossings_is_repaired_locally_and_fast():
+    # issue 19: a scanned model with a region pushed through the opposite surface. --repair
+    # mends it locally (MeshFix) in seconds, reports the Hausdorff distance, and it analyses
+    import time
+
+    from stressrelief.core import analysis, cavities, repair
+    from stressrelief.core.triangle_mesh import vertex_normals
+
+    s = shared_model("bunny", 100.0)
+    v = s.vertices.copy()
+    normals = vertex_normals(s.vertices, s.faces)
+    i0 = int(np.random.default_rng(0).integers(len(v)))
+    f0 = np.flatnonzero((s.faces == i0).any(axis=1))[:1]
+    depth = cavities._first_hits(s.vertices[s.faces], v[i0:i0 + 1] - 1e-6 * normals[i0],
+                                 -normals[i0:i0 + 1], f0)[0]  # to the opposite wall
+    dist = np.linalg.norm(v - v[i0], axis=1)
+    near = dist < 3.0
+    push = (depth + 4.0) * (1.0 - dist[near] / 3.0)
+    v[near] -= push[:, None] * normals[i0]
+    n_crossing = len(surface.self_intersections(v, s.faces))
+    assert n_crossing > 0
+    t0 = time.perf_counter()
+    fixed = repair.repair(v, s.faces)
+    seconds = time.perf_counter() - t0
+    stats = fixed.cleanup["repair"]
+    assert stats["method"] == "meshfix" and seconds < 30.0, (stats, seconds)
+    # local: the change is within the pushed spike, the rest of the scan is kept exactly
+    assert 0.0 < stats["hausdorff_mm"] <= push.max() + 1.0
+    from scipy.spatial import cKDTree
+
+    spike = cKDTree(np.vstack([s.vertices[near], v[near]]))
+    far = spike.query(s.vertices)[0] > 10.0  # 10 mm from the patch and from the spike
+    kept = np.isin(s.vertices[far].view("f8,f8,f8"), fixed.vertices.view("f8,f8,f8"))
+    assert kept.mean() > 0.99
+    assert len(surface.self_intersections(fixed.vertices, fixed.faces)) == 0
+    result = analysis.analyze(fixed, analysis.AnalysisOptions(orientations=1, grips=0,
+                                                              mesh_size_mm=6.0))
+    assert np.isfinite(result.max_von_mises_mpa) and result.max_von_mises_mpa > 0

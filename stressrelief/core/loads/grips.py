@@ -17,6 +17,7 @@ from scipy import sparse
 from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
+from stressrelief.core.cavities import outer_shell
 from stressrelief.core.loads.geometry import G_MS2, _unit, face_geometry, mass_properties
 from stressrelief.core.loads.raycast import RayCaster, ambient_occlusion
 from stressrelief.core.loads.sites import (
@@ -135,9 +136,11 @@ class GripModel:
     k-d tree, the ray caster, volume (mm³), centre of mass (mm) and bounding-box diagonal (mm)."""
 
     def __init__(self, vertices, faces, caster=None):
-        self.vertices = np.asarray(vertices, dtype=np.float64)
-        self.faces = np.asarray(faces, dtype=np.int64)
-        self.volume_mm3, self.com = mass_properties(self.vertices, self.faces)
+        vertices = np.asarray(vertices, dtype=np.float64)
+        faces = np.asarray(faces, dtype=np.int64)
+        self.volume_mm3, self.com = mass_properties(vertices, faces)  # net of any cavity
+        # a hand touches the outer walls only: cavity walls hold no sites and stop no ray
+        self.vertices, self.faces = outer_shell(vertices, faces)
         self.cen, self.nrm, self.area = face_geometry(self.vertices, self.faces)
         self.diag = float(np.linalg.norm(np.ptp(self.vertices, axis=0)))
         self.caster = caster or RayCaster(self.vertices, self.faces)

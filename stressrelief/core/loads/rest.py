@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import ConvexHull
 
+from stressrelief.core.cavities import outer_shell
 from stressrelief.core.loads.geometry import G_MS2, _unit, mass_properties
 from stressrelief.core.triangle_mesh import face_areas
 
@@ -60,7 +61,8 @@ def hull_faces(vertices, faces, up=(0, 0, 1), margin_frac=0.01, coplanar_deg=3.0
     Returns a list of :class:`RestOrientation` in hull order.
     """
     vertices = np.asarray(vertices, dtype=np.float64)
-    _, com = mass_properties(vertices, faces)
+    _, com = mass_properties(vertices, faces)  # net of any cavity
+    vertices = outer_shell(vertices, np.asarray(faces, dtype=np.int64))[0]  # what meets a floor
     hull = ConvexHull(vertices)
     normals = hull.equations[:, :3]
     simp = hull.simplices
