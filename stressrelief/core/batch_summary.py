@@ -14,7 +14,7 @@ import html
 import io
 import os
 
-from stressrelief.core.batch import write_atomic
+from stressrelief.core.batch_worker import write_atomic
 
 #: (key, header) of summary.csv and the page, in order
 COLUMNS = (

@@ -335,7 +335,7 @@ def test_summary_page_sorts_and_shows_thumbnails_in_chromium(local_run, tmp_path
 def test_collect_jobs_names_and_manifest(tmp_path):
     """Folders are searched for readable formats; repeated stems get their scale; manifest
     cells override the defaults; a bad manifest is a one-line InputError."""
-    from stressrelief.core import batch
+    from stressrelief.core import batch_jobs as batch
     from stressrelief.core.errors import InputError
 
     (tmp_path / "lib" / "sub").mkdir(parents=True)
@@ -363,7 +363,7 @@ def test_collect_jobs_names_and_manifest(tmp_path):
 
 def test_supervise_enforces_timeout_and_memory_limit(tmp_path):
     """The supervisor's limits, on plain child processes (no model needed)."""
-    from stressrelief.core import batch
+    from stressrelief.core import batch_worker as batch
 
     t0 = time.monotonic()
     rc, reason, _ = batch.supervise([sys.executable, "-c", "import time; time.sleep(60)"], 1.0,
