@@ -531,6 +531,8 @@ def build_solid_thickening(vertices, faces, axis, comps, seed=0):
     part that misses t_t by more than ``REACHED_TOLERANCE`` is rebuilt once with t_t scaled
     by the miss; ``info["dropped"]`` gives the reason when it still misses.
     """
+    from stressrelief.core.proximity import closest_points
+
     v0, f0 = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
     targets = [c["t_t"] for c in comps]
     cores = []
@@ -566,9 +568,16 @@ def build_solid_thickening(vertices, faces, axis, comps, seed=0):
         reach = 0.5 * build[i] + info["fillet_mm"] + 2.0 * info["edge_mm"]
         near_new = tree_new[i].query(v, distance_upper_bound=reach)[0] < reach
         near_old = tree_new[i].query(v0, distance_upper_bound=reach)[0] < reach
-        # the joint: the faces round the component (the thickened part, its fillets and the
-        # input's faces they meet)
+        # the joint: the faces round the component that lie within a fillet radius (and a
+        # level-set edge) of the rest of the part, i.e. the fillets and the faces they meet, not
+        # the inside of a bend of the thickened limb
+        own = (tree_new[i].query(v0, distance_upper_bound=0.5 * build[i])[0]
+               < 0.5 * build[i])[f0].all(axis=1)
         fm = near_new[f].all(axis=1)
+        if fm.any() and (~own).any():
+            cen = v[f[fm]].mean(axis=1)
+            gap = closest_points(v0, f0[~own], cen, k=6, k_vertices=1)[1]
+            fm[np.flatnonzero(fm)] = gap <= info["fillet_mm"] + info["edge_mm"]
         parts.append({
             "t_t": float(targets[i]), "t_built_mm": float(build[i]),
             "reached_min_mm": reached[i], "t_m": c["t_m"], "t_d": c["t_d"],
