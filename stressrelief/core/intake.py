@@ -14,6 +14,8 @@ import os
 import warnings
 
 import numpy as np
+from scipy import sparse
+from scipy.sparse import csgraph
 
 from .cavities import bodies_of_shells, shell_volumes, shells
 from .errors import InputError
@@ -28,6 +30,10 @@ from .mesh_topology import (
     orient_consistently,
 )
 from .surface import Surface, bbox_diagonal, canonical_faces, face_areas, signed_volumes
+
+#: how each front end asks for a repair / picks a body (the CLI flag, the task-panel option)
+REPAIR_HINT = "run again with --repair (task panel: 'Repair the surface')"
+BODY_HINT = "--body N (task panel: Body)"
 
 SUPPORTED_EXTENSIONS = (".stl", ".obj", ".ply", ".off", ".3mf")
 
@@ -138,8 +144,10 @@ def validate(vertices, faces, body=None, check_self_intersections=True):
     he, face_of, uniq, inverse, counts = edge_table(faces)
     n_open = int(np.count_nonzero(counts == 1))
     if n_open:
-        raise InputError(f"The surface is not watertight: {n_open} open boundary edges (holes); "
-                         "close them or run again with --repair.", defect="open")
+        n_holes, length = _holes(vertices, uniq[counts == 1])
+        raise InputError(f"The surface is not watertight: {n_holes} hole"
+                         f"{'s' if n_holes > 1 else ''} ({n_open} open boundary edges, "
+                         f"{length:.3g} mm in all); close them or {REPAIR_HINT}.", defect="open")
     if cleanup["merged_vertices"] and not cleanup["triangle_holes_closed"]:
         _refuse_volume_change(given_vertices, given_faces[keep], vertices, faces)
     vertices, faces = compact(vertices, faces)
@@ -147,16 +155,16 @@ def validate(vertices, faces, body=None, check_self_intersections=True):
     n_nm = int(np.count_nonzero(counts > 2))
     if n_nm:
         raise InputError(f"The surface is non-manifold: {n_nm} edges are shared by more than two "
-                         "triangles; run again with --repair.", defect="nonmanifold")
+                         f"triangles; {REPAIR_HINT}.", defect="nonmanifold")
     faces, orientable = orient_consistently(faces, he, face_of, inverse, counts)
     if not orientable:
-        raise InputError("The surface is non-orientable (it has no inside); run again with "
-                         "--repair.", defect="nonmanifold")
+        raise InputError("The surface is non-orientable (it has no inside); "
+                         f"{REPAIR_HINT}.", defect="nonmanifold")
     he, face_of, uniq, inverse, counts = edge_table(faces)
     n_nmv = len(nonmanifold_vertices(faces, he, face_of, inverse, counts))
     if n_nmv:
         raise InputError(f"The surface is non-manifold: {n_nmv} vertices join separate sheets; "
-                         "run again with --repair.", defect="nonmanifold")
+                         f"{REPAIR_HINT}.", defect="nonmanifold")
     shell, n_shells = shells(faces, len(vertices))
     # shells that cross have no inside and outside of each other: that defect comes first
     checked = check_self_intersections and n_shells > 1 and body is None
@@ -200,10 +208,10 @@ def validate(vertices, faces, body=None, check_self_intersections=True):
         raise InputError(f"The mesh holds {n_bodies} separate bodies, and {int(stray.sum())} of "
                          f"them face{'s' if stray.sum() == 1 else ''} inward like a cavity wall "
                          "that is not inside the outer shell; move the cavity inside the part "
-                         "or pick one body with --body N.",
+                         f"or pick one body with {BODY_HINT}.",
                          defect="multiple_bodies")
     if n_bodies_kept > 1:
-        raise InputError(f"The mesh holds {n_bodies} separate bodies; pick one with --body N "
+        raise InputError(f"The mesh holds {n_bodies} separate bodies; pick one with {BODY_HINT} "
                          f"(1 = largest, up to {n_bodies}).", defect="multiple_bodies")
     return Surface(vertices, canonical_faces(faces), cleanup=cleanup)
 
@@ -225,6 +233,17 @@ def _refuse_volume_change(given_vertices, given_faces, vertices, faces):
                          defect="cleanup_refused")
 
 
+def _holes(vertices, open_edges):
+    """(number of holes, their total boundary length in mm) from the open edges (E,2)."""
+    n = len(vertices)
+    g = sparse.coo_matrix((np.ones(len(open_edges)), (open_edges[:, 0], open_edges[:, 1])),
+                          shape=(n, n))
+    _, label = csgraph.connected_components(g, directed=False)
+    n_holes = len(np.unique(label[open_edges[:, 0]]))
+    length = np.linalg.norm(vertices[open_edges[:, 1]] - vertices[open_edges[:, 0]], axis=1)
+    return n_holes, float(length.sum())
+
+
 def _refuse_self_intersections(vertices, faces):
     """Raise the one-line ``self_intersecting`` InputError if any two faces cross or touch."""
     pairs = self_intersections(vertices, faces, max_pairs=1)
@@ -234,7 +253,7 @@ def _refuse_self_intersections(vertices, faces):
         overlap = " (overlapping shells)" if shell[pairs[0, 0]] != shell[pairs[0, 1]] else ""
         where = ", ".join(f"{x:.4g}" for x in vertices[faces[pairs[0]]].mean(axis=(0, 1)))
         raise InputError(f"The surface intersects itself{overlap}: {n_pairs} triangle pairs "
-                         f"cross or touch (one near {where} mm); run again with --repair.",
+                         f"cross or touch (one near {where} mm); {REPAIR_HINT}.",
                          defect="self_intersecting")
 
 
