@@ -1,8 +1,9 @@
 # SPDX-License-Identifier: LGPL-2.1-or-later
 # make demo   install what is missing, then run the built-in example in freecadcmd (demo-out/)
-# make test   install the same plus test tools, then run every test (core, FreeCAD, GUI, lint)
+# make test   install the same plus test tools, then run every test (lint, core, CLI, FreeCAD, GUI)
+# make test-fast  the same install, then lint + the core and CLI tests not marked slow (minutes)
 # make bench  benchmarks against peers (TetGen vs fTetWild, our FEM vs CalculiX); slow
-.PHONY: setup setup-test demo test test-core test-freecad test-gui lint bench clean
+.PHONY: setup setup-test demo test test-fast lint bench clean
 
 FREECADCMD ?= freecadcmd
 
@@ -19,6 +20,9 @@ demo: setup
 
 test: setup-test
 	@bash tools/run_tests.sh
+
+test-fast: setup-test
+	@bash tools/run_tests.sh fast
 
 lint: setup-test
 	@bash tools/run_tests.sh lint

@@ -1,5 +1,9 @@
 # SPDX-License-Identifier: LGPL-2.1-or-later
-"""pytest set-up: the repository and FreeCAD's pip folder on sys.path, shared model paths."""
+"""pytest set-up: the repository and FreeCAD's pip folder on sys.path; the shared test shapes.
+
+Every test takes its shapes from here (``from conftest import box, combine, shared_model``):
+generated boxes and the public models beside the checkout.
+"""
 
 import os
 import sys
@@ -31,3 +35,31 @@ def shared_model(name, size_mm=100.0):
         pytest.skip(f"shared model not available: {path}")
     v, f = surface.load_file(path)
     return surface.validate(v * (size_mm / np.ptp(v, axis=0).max()), f)
+
+
+def box(size=(10.0, 10.0, 10.0), shift=(0.0, 0.0, 0.0), corner=None):
+    """(vertices (8,3) mm, faces (12,3)) of a closed, outward box with sides ``size`` (mm),
+    centred at ``shift``, or with its lowest corner at ``corner`` when that is given.
+
+    The vertex order is trimesh's: vertex 7 is the (+x, +y, +z) corner.
+    """
+    import numpy as np
+    import trimesh
+
+    size = np.asarray(size, dtype=np.float64)
+    centre = np.asarray(shift, dtype=np.float64) if corner is None else (
+        np.asarray(corner, dtype=np.float64) + 0.5 * size)
+    m = trimesh.creation.box(size)
+    return np.asarray(m.vertices, dtype=np.float64) + centre, np.asarray(m.faces, dtype=np.int64)
+
+
+def combine(*meshes):
+    """One (vertices, faces) soup of several (vertices, faces) meshes, indices shifted."""
+    import numpy as np
+
+    vs, fs, n = [], [], 0
+    for v, f in meshes:
+        vs.append(v)
+        fs.append(f + n)
+        n += len(v)
+    return np.vstack(vs), np.vstack(fs)

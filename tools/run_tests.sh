@@ -1,14 +1,17 @@
 #!/usr/bin/env bash
 # SPDX-License-Identifier: LGPL-2.1-or-later
 # Runs every test suite and ends with one summary line "tests: N passed, M failed".
-#   tools/run_tests.sh            lint + core (pytest) + FreeCAD (freecadcmd -t) + GUI (Xvfb)
-#   tools/run_tests.sh lint|core|freecad|gui   one stage
+#   tools/run_tests.sh            lint + core (pytest) + CLI (pytest, starts FreeCAD's Python with
+#                                 FreeCAD imported) + FreeCAD (freecadcmd -t) + GUI (Xvfb)
+#   tools/run_tests.sh lint|core|cli|freecad|gui   one stage
+#   tools/run_tests.sh fast       lint + core and CLI without the tests marked slow, with the 15
+#                                 slowest listed (make test-fast)
 set -uo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 OUT="$ROOT/tests-out"; mkdir -p "$OUT"
 TOOLS="${HOME}/.local/share/FreeCAD/StressReliefTools"
-STAGES=("${@:-lint core freecad gui}")
+STAGES=("${@:-lint core cli freecad gui}")
 # shellcheck disable=SC2206
 STAGES=(${STAGES[*]})
 passed=0; failed=0; rc=0
@@ -18,14 +21,28 @@ stage_lint() {
   if PYTHONPATH="$TOOLS" "$TOOLS/bin/ruff" check --quiet .; then passed=$((passed + 1));
   else failed=$((failed + 1)); rc=1; fi
 }
-stage_core() {
-  echo "== core tests (pytest under FreeCAD's Python, no FreeCAD import)"
-  /usr/bin/python3 -m pytest tests/core -q -p no:cacheprovider 2>&1 | tee "$OUT/core.log"
+# pytest LOG ARGS...: one pytest run under FreeCAD's Python, its counts added to the totals
+run_pytest() {
+  local log="$OUT/$1.log"; shift
+  /usr/bin/python3 -m pytest -q -p no:cacheprovider "$@" 2>&1 | tee "$log"
   local r=${PIPESTATUS[0]}
-  local line; line=$(grep -E "[0-9]+ (passed|failed)" "$OUT/core.log" | tail -1)
+  local line; line=$(grep -E "[0-9]+ (passed|failed)" "$log" | tail -1)
   local p f; p=$(grep -oE "[0-9]+ passed" <<<"$line" | grep -oE "[0-9]+"); f=$(grep -oE "[0-9]+ (failed|error)" <<<"$line" | grep -oE "[0-9]+" | awk '{s+=$1} END {if (NR) print s}')
   passed=$((passed + ${p:-0})); failed=$((failed + ${f:-0}))
   if [ "$r" != 0 ]; then rc=1; [ -z "$line" ] && failed=$((failed + 1)); fi
+}
+stage_core() {
+  echo "== core tests (pytest under FreeCAD's Python, no FreeCAD import)"
+  run_pytest core tests/core
+}
+stage_cli() {
+  echo "== CLI tests (pytest; each test starts the stressrelief command in FreeCAD's Python)"
+  run_pytest cli tests/cli
+}
+stage_fast() {
+  stage_lint
+  echo "== fast tier: core and CLI tests not marked slow (the 15 slowest are listed)"
+  run_pytest fast tests/core tests/cli -m "not slow" --durations=15
 }
 stage_freecad() {
   echo "== FreeCAD tests (freecadcmd -t TestStressRelief)"

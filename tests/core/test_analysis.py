@@ -60,6 +60,7 @@ def test_solid_block_is_printable_in_pla():
     assert js["printable"] is True and js["warnings"] == []
 
 
+@pytest.mark.slow  # ~44 s of CPU
 def test_weak_figure_breaks_at_the_neck_when_held_by_the_head():
     pla = materials.get("PLA")
     fig = examples.weak_figure()

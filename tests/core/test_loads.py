@@ -3,14 +3,16 @@
 
 import numpy as np
 import pytest
+from conftest import box
 
 from stressrelief.core import examples, loads
 from stressrelief.core.structured import box_tet10
+from stressrelief.core.surface import Surface
 from stressrelief.core.tetmesh import boundary_tri6
 
 
 def _box(size):
-    return examples.solid_block(size)
+    return Surface(*box(size, corner=(0.0, 0.0, 0.0)))
 
 
 def test_mass_properties_of_a_box():

@@ -4,6 +4,7 @@
 import numpy as np
 import pytest
 import trimesh
+from conftest import box
 from scipy.sparse import csgraph
 
 from stressrelief.core import medial
@@ -16,7 +17,7 @@ def _mesh(m):
 
 @pytest.fixture(scope="module")
 def box_axis():
-    v, f = _mesh(trimesh.creation.box((40.0, 20.0, 10.0)))
+    v, f = box((40.0, 20.0, 10.0))
     return v, f, medial.medial_axis(v, f)
 
 
@@ -168,7 +169,7 @@ def test_attach_stress_takes_max_of_nearest_tets(box_axis):
 def test_bad_input_is_an_input_error():
     with pytest.raises(InputError):
         medial.medial_axis(np.zeros((3, 3)), np.zeros((1, 3), int))
-    v, f = _mesh(trimesh.creation.box((1.0, 1.0, 1.0)))
+    v, f = box((1.0, 1.0, 1.0))
     with pytest.raises(InputError):
         medial.medial_axis(v, f + 100)
     with pytest.raises(InputError):

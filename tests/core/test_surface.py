@@ -6,25 +6,10 @@ import os
 import numpy as np
 import pytest
 import trimesh
-from conftest import shared_model
+from conftest import box, combine, shared_model
 
 from stressrelief.core import surface
 from stressrelief.core.errors import InputError
-
-
-def box(size=(10.0, 10.0, 10.0), shift=(0.0, 0.0, 0.0)):
-    m = trimesh.creation.box(size)
-    m.apply_translation(shift)
-    return np.asarray(m.vertices), np.asarray(m.faces)
-
-
-def concat(*meshes):
-    vs, fs, n = [], [], 0
-    for v, f in meshes:
-        vs.append(v)
-        fs.append(f + n)
-        n += len(v)
-    return np.vstack(vs), np.vstack(fs)
 
 
 def defect_of(v, f, **kw):
@@ -116,7 +101,7 @@ def test_hole():
 
 
 def test_two_disjoint_boxes_and_body_choice():
-    v, f = concat(box((10, 10, 10)), box((5, 5, 5), (20, 0, 0)))
+    v, f = combine(box((10, 10, 10)), box((5, 5, 5), (20, 0, 0)))
     defect, msg = defect_of(v, f)
     assert defect == "multiple_bodies" and "2 separate bodies" in msg and "--body" in msg
     assert surface.validate(v, f, body=1).volume_mm3 == pytest.approx(1000.0)
@@ -125,22 +110,22 @@ def test_two_disjoint_boxes_and_body_choice():
 
 
 def test_nonmanifold_edge():
-    v, f = concat(box(), box(shift=(10, 10, 0)))  # two cubes sharing one edge
+    v, f = combine(box(), box(shift=(10, 10, 0)))  # two cubes sharing one edge
     defect, msg = defect_of(v, f)
     assert defect == "nonmanifold" and "--repair" in msg
 
 
 def test_nonmanifold_vertex():
-    v, f = concat(box(), box(shift=(10, 10, 10)))  # two cubes sharing one corner
+    v, f = combine(box(), box(shift=(10, 10, 10)))  # two cubes sharing one corner
     assert defect_of(v, f)[0] == "nonmanifold"
 
 
 def test_overlapping_shells():
-    v, f = concat(box(), box(shift=(3, 4, 5)))
+    v, f = combine(box(), box(shift=(3, 4, 5)))
     defect, msg = defect_of(v, f)
     assert defect == "self_intersecting" and "overlapping shells" in msg and "--repair" in msg
     # coplanar overlapping faces (shift along x only) are found too
-    v, f = concat(box(), box(shift=(3, 0, 0)))
+    v, f = combine(box(), box(shift=(3, 0, 0)))
     assert defect_of(v, f)[0] == "self_intersecting"
 
 
@@ -348,7 +333,7 @@ def test_defect_vertices_finds_each_defect():
     assert surface._defect_vertices(v, f).size == 0
     bad = surface._defect_vertices(v, f[1:])  # a hole: the three corners of the missing face
     assert sorted(bad) == sorted(f[0])
-    v2, f2 = concat(box(), box(shift=(20.0, 0, 0)))  # two bodies: the second one's 8 corners
+    v2, f2 = combine(box(), box(shift=(20.0, 0, 0)))  # two bodies: the second one's 8 corners
     assert len(surface._defect_vertices(v2, f2)) == 8
 
 

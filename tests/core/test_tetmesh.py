@@ -6,7 +6,7 @@ import re
 import numpy as np
 import pytest
 import trimesh
-from conftest import shared_model
+from conftest import box, shared_model
 
 from stressrelief.core import surface, tetmesh
 from stressrelief.core.errors import InputError
@@ -21,8 +21,7 @@ def sphere_mesh():
 
 @pytest.fixture(scope="module")
 def box_mesh():
-    b = trimesh.creation.box((30.0, 20.0, 10.0))
-    surf = surface.validate(b.vertices, b.faces)
+    surf = surface.validate(*box((30.0, 20.0, 10.0)))
     return surf, tetmesh.tetrahedralize(surf, mesh_size_mm=4.0)
 
 
@@ -94,8 +93,7 @@ def test_boundary_is_the_surface(box_mesh):
 
 
 def test_mesh_size_controls_count():
-    b = trimesh.creation.box((20.0, 20.0, 20.0))
-    surf = surface.validate(b.vertices, b.faces)
+    surf = surface.validate(*box((20.0, 20.0, 20.0)))
     coarse = tetmesh.tetrahedralize(surf, mesh_size_mm=8.0)
     fine = tetmesh.tetrahedralize(surf, mesh_size_mm=4.0)
     assert len(fine.tets) > 4 * len(coarse.tets)
@@ -196,25 +194,20 @@ def _needle_sphere():
 
 
 def test_cascade_picks_the_switches_by_input():
-    box = surface.validate(*_box_arrays((30.0, 20.0, 10.0)))
-    assert tetmesh.coplanar_edge_fraction(box) == pytest.approx(1 / 3)  # the face diagonals
+    block = surface.validate(*box((30.0, 20.0, 10.0)))
+    assert tetmesh.coplanar_edge_fraction(block) == pytest.approx(1 / 3)  # the face diagonals
     sphere = surface.validate(*_ico_arrays())
     assert tetmesh.coplanar_edge_fraction(sphere) < 0.05
     needles = _needle_sphere()
     assert tetmesh.smallest_triangle_angle(needles) < 0.01
     assert tetmesh.smallest_triangle_angle(sphere) > 30.0
     sw = {name: tetmesh.tetrahedralize(s, mesh_size_mm=5.0, simplify=False).switches
-          for name, s in (("box", box), ("sphere", sphere), ("needles", needles))}
+          for name, s in (("box", block), ("sphere", sphere), ("needles", needles))}
     assert "M" not in sw["box"] and "Y" not in sw["box"]  # CAD-like: facets merged
     assert "M" in sw["sphere"] and "Y" not in sw["sphere"]  # curved: every triangle kept
     assert "Y" in sw["needles"]  # needles: no boundary Steiner points, tried first
     tm = tetmesh.tetrahedralize(needles, mesh_size_mm=5.0, simplify=False)
     assert tm.volume_mm3() == pytest.approx(needles.volume_mm3, rel=1e-9)
-
-
-def _box_arrays(size):
-    b = trimesh.creation.box(size)
-    return b.vertices, b.faces
 
 
 def _ico_arrays():
@@ -290,8 +283,7 @@ def test_write_msh_and_vtu(tmp_path, box_mesh):
 
 
 def test_ftetwild_backend_box():
-    b = trimesh.creation.box((20.0, 20.0, 20.0))
-    surf = surface.validate(b.vertices, b.faces)
+    surf = surface.validate(*box((20.0, 20.0, 20.0)))
     tm = tetmesh.tetrahedralize(surf, mesh_size_mm=6.0, backend="ftetwild")
     assert tm.backend == "ftetwild"
     assert tm.volume_mm3() == pytest.approx(8000.0, rel=2e-2)  # envelope, not exact

@@ -13,29 +13,10 @@ import textwrap
 
 import numpy as np
 import pytest
+from conftest import box, combine
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CLI = ["/usr/bin/python3", os.path.join(ROOT, "bin", "stressrelief")]
-
-# unit cube, outward faces
-CUBE_V = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0],
-                   [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], dtype=float)
-CUBE_F = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4],
-                   [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]])
-
-
-def box(size=(10, 10, 10), origin=(0, 0, 0)):
-    return CUBE_V * np.asarray(size, float) + np.asarray(origin, float), CUBE_F.copy()
-
-
-def combine(*parts):
-    vs, fs, n = [], [], 0
-    for v, f in parts:
-        vs.append(v)
-        fs.append(f + n)
-        n += len(v)
-    return np.vstack(vs), np.vstack(fs)
-
 
 def write_stl(path, vertices, faces):
     """ASCII STL (facet normals left 0: readers recompute them)."""
@@ -111,7 +92,7 @@ def test_mesh_with_hole_then_repair(tmp_path, out):
 
 
 def test_two_disjoint_boxes_and_body(tmp_path, out):
-    big, small = box((20, 20, 20)), box((5, 5, 5), origin=(40, 0, 0))
+    big, small = box((20, 20, 20)), box((5, 5, 5), shift=(40, 0, 0))
     p = write_stl(tmp_path / "two.stl", *combine(small, big))
     line = assert_bad_input(run("tetra", p, "-o", out), "--body")
     assert "2" in line
@@ -126,21 +107,21 @@ def test_two_disjoint_boxes_and_body(tmp_path, out):
 
 def test_non_manifold_edge(tmp_path, out):
     # two cubes touching along one edge: that edge has four faces
-    p = write_stl(tmp_path / "nm.stl", *combine(box(), box(origin=(10, 10, 0))))
+    p = write_stl(tmp_path / "nm.stl", *combine(box(), box(shift=(10, 10, 0))))
     assert_bad_input(run("tetra", p, "-o", out), "manifold")
 
 
 def test_self_intersecting(tmp_path, out):
     # one connected closed surface whose top corner is pushed through the bottom face
     # (--repair of a self-intersection: see the overlapping shells below, a faster case)
-    v, f = box()
-    v[6] = [9.0, 9.0, -5.0]
+    v, f = box()  # the 10 mm cube [-5, 5]³
+    v[7] = [4.0, 4.0, -10.0]  # the (+x, +y, +z) corner
     p = write_stl(tmp_path / "folded.stl", v, f)
     assert_bad_input(run("tetra", p, "-o", out), "intersect", "--repair")
 
 
 def test_overlapping_shells_are_self_intersecting(tmp_path, out):
-    p = write_stl(tmp_path / "overlap.stl", *combine(box(), box(origin=(5, 5, 5))))
+    p = write_stl(tmp_path / "overlap.stl", *combine(box(), box(shift=(5, 5, 5))))
     assert_bad_input(run("tetra", p, "-o", out), "intersect")
 
 
@@ -227,7 +208,7 @@ def test_nan_coordinate_is_one_line_without_warnings(tmp_path, out, ext):
 
 
 def test_overlapping_shells_repair_to_their_union(tmp_path, out):
-    p = write_stl(tmp_path / "overlap.stl", *combine(box(), box(origin=(5, 5, 5))))
+    p = write_stl(tmp_path / "overlap.stl", *combine(box(), box(shift=(5, 5, 5))))
     js = tmp_path / "s.json"
     r = run("tetra", p, "-o", out, "--repair", "--json", js, "--mesh-size", 2)
     assert r.returncode == 0, r.stderr
