@@ -5,7 +5,7 @@
                        [--json FILE]
     stressrelief analyze MODEL [--material NAME] [--lambda L] [--orientations N] [--grips N]
                        [--mesh-size MM] [--scale S] [--json FILE] [--fcstd FILE] [--report DIR]
-    stressrelief correct MODEL -o OUT [--methods thicken,strut,hollow] [--max-iterations N]
+    stressrelief correct MODEL -o OUT [--methods thicken] [--max-iterations N]
                        [--json FILE] [--report DIR] (and every analyze option)
 
 Exit codes: 0 done (analyze: printable; correct: the output passes), 1 a structural problem
@@ -41,24 +41,25 @@ def _repair(args):
     return args.repair_timeout if args.repair else False
 
 
-def _positive_float(text):
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"'{text}' is not a number") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return v
+def _number_type(kind, noun, rule, lowest, strict):
+    """argparse ``type``: ``kind(text)`` that must be above ``lowest`` (``strict``) or at least
+    it; each failure is one message naming the value and the ``rule``."""
+
+    def parse(text):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"'{text}' is not {noun}") from None
+        if not (v > lowest if strict else v >= lowest):  # NaN fails both
+            raise argparse.ArgumentTypeError(f"must be {rule}, got {text}")
+        return v
+
+    return parse
 
 
-def _positive_int(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"'{text}' is not an integer") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
-    return v
+_positive_float = _number_type(float, "a number", "> 0", 0.0, strict=True)
+_positive_int = _number_type(int, "an integer", ">= 1", 1, strict=False)
+_nonnegative_int = _number_type(int, "an integer", ">= 0", 0, strict=False)
 
 
 def _add_model_options(p):
@@ -107,7 +108,7 @@ def build_parser():
     p.add_argument("--report", metavar="DIR", help="write report.md with stress pictures")
     p.set_defaults(func=cmd_analyze)
 
-    p = sub.add_parser("correct", help="thicken / strut / hollow until every load case passes",
+    p = sub.add_parser("correct", help="thicken until every load case passes",
                        description="Automatic correction (paper section 4). Exit 0 when the "
                        "output passes, 1 when it still does not, 2 bad input.")
     _add_model_options(p)
@@ -115,8 +116,8 @@ def build_parser():
     p.add_argument("-o", "--output", required=True, metavar="OUT",
                    help="corrected model: .stl, .obj, .3mf or .FCStd")
     p.add_argument("--methods", default="thicken", metavar="LIST",
-                   help="comma-separated correction kinds: thicken,strut,hollow "
-                        "(default thicken)")
+                   help="comma-separated correction kinds (default thicken; strut and hollow: "
+                        "not available yet)")
     p.add_argument("--max-iterations", type=_positive_int, default=5, metavar="N",
                    help="correction iterations at most (default 5)")
     p.add_argument("--report", metavar="DIR",
@@ -134,16 +135,6 @@ def _vector(text):
     if len(v) != 3 or not any(v):
         raise argparse.ArgumentTypeError(f"'{text}' is not a non-zero X,Y,Z direction")
     return tuple(v)
-
-
-def _nonnegative_int(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"'{text}' is not an integer") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
-    return v
 
 
 def _add_analysis_options(p):

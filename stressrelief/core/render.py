@@ -304,7 +304,11 @@ def render_scalar_image(
     markers=None,
     bounds=None,
 ):
-    """PIL image of a vertex scalar (e.g. von Mises stress, MPa); see :func:`render_scalar_png`."""
+    """PIL image of a vertex scalar on the mesh (e.g. von Mises stress in MPa). Values are
+    interpolated per pixel (Gouraud), coloured with Turbo between ``vmin`` and ``vmax``, shaded
+    (Lambert); a legend bar with labelled ticks sits on the right. ``markers``: optional (K,3)
+    points in mm drawn as dots (e.g. grip sites).
+    Image size: (resolution + LEGEND_WIDTH_PX) x (resolution + TITLE_HEIGHT_PX) pixels."""
     from PIL import Image, ImageDraw
 
     v, f = _check_mesh(vertices, faces)
@@ -358,39 +362,10 @@ def render_scalar_image(
     return canvas
 
 
-def render_scalar_png(
-    path,
-    vertices,
-    faces,
-    vertex_values,
-    vmin,
-    vmax,
-    view_dir=(-1.0, -1.0, -0.8),
-    title="",
-    legend_label="MPa",
-    up=(0.0, 0.0, 1.0),
-    resolution=512,
-    markers=None,
-    bounds=None,
-):
-    """Write a PNG of a vertex scalar on the mesh (e.g. von Mises stress in MPa) and return
-    ``path``. Values are interpolated per pixel (Gouraud), coloured with Turbo between ``vmin``
-    and ``vmax``, shaded (Lambert); a legend bar with labelled ticks sits on the right.
-    ``markers``: optional (K,3) points in mm drawn as dots (e.g. grip sites).
-    Image size: (resolution + LEGEND_WIDTH_PX) x (resolution + TITLE_HEIGHT_PX) pixels."""
-    img = render_scalar_image(
-        vertices,
-        faces,
-        vertex_values,
-        vmin,
-        vmax,
-        view_dir,
-        up,
-        resolution,
-        title,
-        legend_label,
-        markers,
-        bounds,
-    )
+def render_scalar_png(path, vertices, faces, vertex_values, vmin, vmax,
+                      view_dir=(-1.0, -1.0, -0.8), **options):
+    """Write a PNG of :func:`render_scalar_image` (same arguments; ``options``: ``up``,
+    ``resolution``, ``title``, ``legend_label``, ``markers``, ``bounds``) and return ``path``."""
+    img = render_scalar_image(vertices, faces, vertex_values, vmin, vmax, view_dir, **options)
     img.save(path, format="PNG")
     return path

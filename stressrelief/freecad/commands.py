@@ -108,9 +108,9 @@ class Analyze(BaseCommand):
 class Correct(BaseCommand):
     NAME = "Correct"
     MENU_TEXT = "Correct automatically"
-    TOOLTIP = ("Thicken, add struts or hollow the selected object until every load case is "
-               "below the critical stress; adds <name>_corrected and its analysis "
-               "(Stava et al. 2012, section 4)")
+    TOOLTIP = ("Thicken the selected object until every load case is below the critical "
+               "stress (struts, hollowing: not available yet); adds <name>_corrected and its "
+               "analysis (Stava et al. 2012, section 4)")
     PANEL = taskpanels.CorrectPanel
 
 
