@@ -146,7 +146,7 @@ def test_folded_single_surface():
 def test_crossings_exactly_on_edges_and_diagonals_are_found():
     # two 10 mm CAD cubes offset by 5 mm along x, y, z: every crossing point of their faces lies
     # exactly on a face diagonal or edge of the other cube
-    v, f = concat(box(), box(shift=(5, 5, 5)))
+    v, f = combine(box(), box(shift=(5, 5, 5)))
     pairs = surface.self_intersections(v, f)
     n_first = len(box()[1])
     assert len(pairs) > 0 and np.all((pairs[:, 0] < n_first) != (pairs[:, 1] < n_first))
@@ -164,9 +164,9 @@ def test_crossings_exactly_on_edges_and_diagonals_are_found():
 
 def test_touching_counts_and_a_gap_does_not():
     # faces that touch without crossing are not an embedded surface (TetGen refuses them)
-    v, f = concat(box(), box(shift=(10, 0, 0)))
+    v, f = combine(box(), box(shift=(10, 0, 0)))
     assert len(surface.self_intersections(v, f)) > 0
-    v, f = concat(box(), box(shift=(10 + 1e-9, 0, 0)))
+    v, f = combine(box(), box(shift=(10 + 1e-9, 0, 0)))
     assert len(surface.self_intersections(v, f)) == 0
 
 

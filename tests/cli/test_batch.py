@@ -386,7 +386,7 @@ def test_macro_batch_corrects_an_fcstd_object_like_a_single_run(tmp_path):
     single ``stressrelief correct`` of the same file; a bad option fails before any model."""
     import stressrelief
     from stressrelief.core.errors import InputError
-    from tests.core.test_cli import _freecad
+    from tests.cli.test_cli import _freecad
 
     doc = tmp_path / "d.FCStd"
     _freecad("""
