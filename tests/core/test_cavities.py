@@ -14,7 +14,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import trimesh
-from test_surface import concat as combine
+from conftest import combine
 
 from stressrelief.core import analysis, cavities, intake, loads, tetmesh
 from stressrelief.core.errors import InputError

@@ -488,10 +488,10 @@ def test_the_most_fundamental_defect_is_named_first_with_each_front_ends_fix():
     v_nan[0, 0] = np.nan
     defect, msg = defect_of(v_nan, f[1:])  # not numbers, and a hole
     assert defect == "unreadable" and "not numbers" in msg
-    v2, f2 = concat(box(), box(shift=(3, 4, 5)))
+    v2, f2 = combine(box(), box(shift=(3, 4, 5)))
     f2 = np.delete(f2, [0, 20], axis=0)    # a hole in each of two crossing shells
     defect, msg = defect_of(v2, f2)
     assert defect == "open" and "2 holes (6 open boundary edges" in msg
     assert "--repair" in msg and "Repair the surface" in msg  # the CLI flag, the task panel
-    defect, msg = defect_of(*concat(box(), box(shift=(20, 0, 0))))
+    defect, msg = defect_of(*combine(box(), box(shift=(20, 0, 0))))
     assert defect == "multiple_bodies" and "--body N" in msg and "task panel: Body" in msg
