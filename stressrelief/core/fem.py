@@ -226,6 +226,7 @@ class Model:
         self.active[self.tets.ravel()] = True
         self.curved = curved_elements(nodes, self.tets)
         self.node_order = None  # fill-reducing node order (Future), CHOLMOD back-end only
+        self.solver_route = None  # multi-case route (solvers.MultiCaseSolver), set before solves
         self.timings_s = {}
         t0 = time.perf_counter()
         self.blocks, self.node_volume = self._assemble(progress)
@@ -438,7 +439,8 @@ class Model:
 
             self._factors_cache = solvers.MultiCaseSolver(self.blocks, self.backend,
                                                           near_nullspace_fn=nns,
-                                                          node_order=self.node_order)
+                                                          node_order=self.node_order,
+                                                          route=self.solver_route)
         return self._factors_cache
 
     def solve(self, fixed, gravity=(0.0, 0.0, 0.0), nodal_forces=None, face_tractions=None,

@@ -69,7 +69,7 @@ class MultiCaseSolver:
     """
 
     def __init__(self, K, backend=None, near_nullspace_fn=None, block=64, max_extra=6000,
-                 node_order=None):
+                 node_order=None, route=None):
         # K: a sparse matrix, or NodeBlocks (then the CSR matrix is built only if a path needs
         # it: CHOLMOD with whole-node fixed sets works from the blocks alone)
         self.blocks = K if isinstance(K, NodeBlocks) else None
@@ -89,6 +89,11 @@ class MultiCaseSolver:
         self.factor_rate = None       # measured flop/s of the last CHOLMOD factorization
         self.choice = []              # per distinct fixed set: "factor" or "shared(...)"
         self.plan_log = []            # per factorization: route, cases, predicted/measured s
+        # None: choose (FETI_MIN_FACTORIZATIONS); "plan": the Schur planner above; "feti":
+        # every case on one pinned factorization by CG on the support multipliers
+        # (:mod:`pinned_feti`; needs near_nullspace_fn)
+        self.route = route
+        self.planned_factorizations = None
         self.n_factorizations = 0
         self.timings_s = {"factorize": 0.0, "solve": 0.0}
         self._nodes_graph = None
@@ -252,6 +257,15 @@ class MultiCaseSolver:
         Dofs fixed in a case get u = 0; the rhs entries there are ignored.
         """
         fixed_masks = [np.asarray(m, dtype=bool) for m in fixed_masks]
+        route = self.route
+        free_everywhere = ~np.logical_or.reduce(fixed_masks)
+        if (route is None and self.near_nullspace_fn is not None and self._trailing_ok()
+                and np.count_nonzero(free_everywhere) >= 6):
+            self.planned_factorizations = self._planned_factorizations(fixed_masks)
+            if self.planned_factorizations >= self.FETI_MIN_FACTORIZATIONS:
+                route = "feti"
+        if route == "feti" and self.near_nullspace_fn is not None:
+            return self._solve_feti(fixed_masks, rhs)
         out = np.zeros((self.n, len(fixed_masks)))
         groups = {}
         for i, m in enumerate(fixed_masks):
@@ -314,6 +328,49 @@ class MultiCaseSolver:
             pending = sorted(pending, key=lambda g: int(g[0].sum()))
             self.timings_s["solve"] += time.perf_counter() - t0
         return out
+
+    #: the pinned-FETI route replaces the plan from this many planned factorizations on:
+    #: measured on the 73k-dof cube (13 cases), 22.4 s CPU for FETI (29-49 iterations)
+    #: against 68 s for the plan's 8 factorizations and 8.2 s for one case, i.e. FETI costs
+    #: about 2.7 single cases, more than a plan of 2 factorizations and less than one of 3
+    FETI_MIN_FACTORIZATIONS = 3
+
+    def _planned_factorizations(self, fixed_masks):
+        """How many factorizations the Schur planner would make (its greedy rule on the
+        predicted costs, no numeric work)."""
+        seen = {m.tobytes(): m for m in fixed_masks}
+        pending = sorted(((m, [i]) for i, m in enumerate(seen.values())),
+                         key=lambda g: int(g[0].sum()))
+        count = 0
+        while pending:
+            base, _ = pending.pop(0)
+            count += 1
+            if pending:
+                _, _, _, pending = self._plan_trailing(base, pending)
+            pending = sorted(pending, key=lambda g: int(g[0].sum()))
+        return count
+
+    def _solve_feti(self, fixed_masks, rhs):
+        from stressrelief.core import pinned_feti
+
+        t0 = time.perf_counter()
+        modes = self.near_nullspace_fn(np.ones(self.n, dtype=bool))
+        U, info = pinned_feti.solve(self.K, lambda A: factorize(A, self.backend), modes,
+                                    fixed_masks, np.column_stack(rhs))
+        f = info["factor"]
+        self.n_factorizations += 1
+        self.timings_s["factorize"] += f.time_s
+        self.timings_s["solve"] += time.perf_counter() - t0 - f.time_s
+        self.plan_log.append({"route": "feti", "cases": len(fixed_masks), "predicted_s": 0.0,
+                              "measured_s": f.time_s, "flops": getattr(f, "flops", 0.0),
+                              "predicted_flops": 0.0, "iterations": info["iterations"]})
+        self.choice += [f"feti({it} iterations)" for it in info["iterations"]]
+        bad = [i for i, ok in enumerate(info["converged"]) if not ok]
+        if bad:  # exact factorizations for any case CG did not finish
+            route, self.route = self.route, "plan"
+            U[:, bad] = self.solve([fixed_masks[i] for i in bad], [rhs[i] for i in bad])
+            self.route = route
+        return U
 
     def _solve_shared(self, base, free, f, union, chosen, rhs, out, Yf=None, trailing=False):
         """Solve the ``chosen`` groups with the factor of ``base`` (see the class docstring).

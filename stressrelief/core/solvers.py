@@ -25,7 +25,9 @@ A missing package makes :func:`default_backend` skip that back-end, and a missin
 once on stderr; naming an unavailable back-end explicitly is an :class:`InputError`.
 
 :class:`MultiCaseSolver` solves many load cases whose fixed (Dirichlet) dof sets differ, reusing
-factorizations exactly by block elimination (a bordered / Schur-complement system); see there.
+factorizations exactly by block elimination (a bordered / Schur-complement system), or, when that
+would still need three or more factorizations, all cases on one pinned factorization by CG on the
+support multipliers (:mod:`pinned_feti`); see there.
 ``STRESSRELIEF_NO_CHOLMOD_C=1`` turns the ctypes binding off (scikit-sparse alone).
 """
 

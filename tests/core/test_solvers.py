@@ -290,3 +290,55 @@ def test_symbolic_analysis_predicts_the_factorization_flops(size):
     plan = model.last_solver_plan[0]
     assert plan["flops"] > 0
     assert 0.75 < plan["predicted_flops"] / plan["flops"] < 1.25, plan
+
+
+@pytest.mark.parametrize("divisions", [(9, 3, 3), (12, 4, 4)])
+def test_pinned_feti_matches_separate_dirichlet_solves(divisions):
+    """One pinned factorization + projected CG on the support multipliers gives every case's
+    exact Dirichlet displacement to 1e-8 relative (CG to a 1e-10 residual; the issue asks
+    1e-6), for cases whose fixed sets differ by whole faces, on two meshes of the block."""
+    from stressrelief.core import pinned_feti
+
+    nodes, tets = structured.box_tet10((30.0, 10.0, 8.0), divisions)
+    model = fem.Model(nodes, tets, fem.Material(E=3000.0, nu=0.35, density=1200.0))
+    cases = _cases(model, tetmesh.boundary_tri6(tets))
+    exact = model.solve_many(cases)
+    masks, rhs = [], []
+    for c in cases:
+        node_fixed = ~model.active
+        node_fixed[model.fixed_nodes(c.fixed)] = True
+        masks.append(np.repeat(node_fixed, 3))
+        rhs.append(model.load_vector(c).ravel())
+    U, info = pinned_feti.solve(model.K, lambda A: solvers.factorize(A, "cholmod"),
+                                solvers.rigid_body_modes(nodes), masks, np.column_stack(rhs))
+    assert all(info["converged"]) and max(info["iterations"]) < 200, info["iterations"]
+    via_model = fem.Model(nodes, tets, model.material)
+    via_model.solver_route = "feti"
+    feti = via_model.solve_many(cases)
+    assert via_model.last_solver_plan[0]["route"] == "feti"
+    for k, sol in enumerate(exact):
+        u = sol.displacement.ravel()
+        assert np.linalg.norm(U[:, k] - u) < 1e-8 * np.linalg.norm(u), cases[k].name
+        assert np.linalg.norm(feti[k].displacement - sol.displacement) < 1e-8 * np.linalg.norm(u)
+        assert abs(feti[k].von_mises_max - sol.von_mises_max) < 1e-6 * sol.von_mises_max
+
+
+def test_planner_takes_feti_when_cases_fix_different_faces():
+    """Rest-like cases that each fix a different whole face plan >= 3 factorizations, so the
+    solver takes the pinned FETI route; it agrees with the exact Schur plan to 1e-8."""
+    nodes, tets = structured.box_tet10((30.0, 10.0, 8.0), (12, 4, 4))
+    mat = fem.Material(E=3000.0, nu=0.35, density=1200.0)
+    lo, hi = nodes.min(axis=0), nodes.max(axis=0)
+    faces = [np.flatnonzero(np.abs(nodes[:, a] - v[a]) < 1e-9) for a in range(3) for v in (lo, hi)]
+    cases = [fem.LoadCase(f, (0.0, 0.0, -9.81), name=str(i)) for i, f in enumerate(faces)]
+    auto = fem.Model(nodes, tets, mat)
+    got = auto.solve_many(cases)
+    assert auto._solver().planned_factorizations >= 3
+    assert auto.last_solver_plan[0]["route"] == "feti", auto.last_solver_plan
+    plan = fem.Model(nodes, tets, mat)
+    plan.solver_route = "plan"
+    ref = plan.solve_many(cases)
+    assert plan.last_solver_plan[0]["route"] != "feti"
+    for a, b in zip(got, ref):
+        assert np.linalg.norm(a.displacement - b.displacement) < 1e-8 * np.linalg.norm(
+            b.displacement)
