@@ -257,27 +257,125 @@ def _mesh_spacing(nodes, boundary):
     return float(np.median(np.linalg.norm(nodes[e[:, 0]] - nodes[e[:, 1]], axis=1)))
 
 
+def scaled_surface(surface, scale):
+    """The analysed surface: ``surface`` (a Surface or (vertices, faces)) times ``scale`` (mm)."""
+    from stressrelief.core.surface import Surface
+
+    if not isinstance(surface, Surface):
+        surface = Surface(*surface)
+    return Surface(np.asarray(surface.vertices) * float(scale), surface.faces)
+
+
+@dataclass
+class CaseAnalysis:
+    """One surface analysed under given load sources (:func:`solve_load_cases`).
+
+    ``surface``: the analysed surface (mm); ``tetmesh``; ``specs`` (``loads.LoadSpec``),
+    ``solutions`` (``fem.Solution``) and ``cases`` (:class:`CaseResult`), one each per load case;
+    ``surface_case_von_mises_mpa`` (C,V) MPa at the surface's vertices; ``volume_mm3``,
+    ``weight_n`` (N) and ``mass_g`` of this surface; ``grips``: the grips as loaded, with the
+    grip force of this surface's weight; ``model``: the ``fem.Model`` (its K and timings).
+    """
+
+    surface: object
+    tetmesh: object
+    specs: list
+    solutions: list
+    cases: list
+    surface_case_von_mises_mpa: np.ndarray
+    volume_mm3: float
+    weight_n: float
+    mass_g: float
+    grips: list
+    model: object = None
+
+    @property
+    def surface_von_mises_mpa(self):
+        """(V,) MPa: the max over the load cases at each surface vertex."""
+        return self.surface_case_von_mises_mpa.max(axis=0)
+
+
+def solve_load_cases(surf, options, material, orientations, grips, wanted=None, progress=None,
+                     timings=None):
+    """The one analysis pipeline (paper §3.2): (surface, load sources, options) -> case results.
+
+    ``surf``: the surface to analyse, already scaled (mm); ``orientations``
+    (``loads.RestOrientation``) and ``grips`` (``loads.Grip``): the load sources, found on this
+    surface (``analyze``) or on the one a candidate corrects (the loop). Steps: the volume,
+    weight and centre of mass of ``surf``; every grip's force from that weight
+    (``loads.grips_for_weight``, eq. 2); one tet mesh; the floor tolerance 1e-3·size + 0.05·h (h
+    the median boundary edge) for the rest cases; the load specs (one per rest orientation, two
+    per grip, paper §3.2.1); one K for all cases (eq. 3); each case judged (§3.2.2) and its
+    nodal von Mises stress mapped to the surface's vertices. ``wanted``: optional
+    [(kind, source)] (a source from ``orientations`` or ``grips``): only those cases, in that
+    order. ``timings``: a dict the stage times (s) are added to. Returns a
+    :class:`CaseAnalysis`.
+    """
+    from stressrelief.core import tetmesh as tetmesh_mod
+
+    timings = {} if timings is None else timings
+    up = np.asarray(options.up, dtype=np.float64)
+    volume, com = loads_mod.mass_properties(surf.vertices, surf.faces)
+    weight_n = material.density * volume * 1e-9 * loads_mod.G_MS2
+    mu_rot = getattr(material, "mu_rot_mm", getattr(material, "mu_rot", 3.0))
+    loaded = loads_mod.grips_for_weight(list(grips), weight_n, com, up, material.mu_i, mu_rot)
+
+    t1 = time.perf_counter()
+    tm = tetmesh_mod.tetrahedralize(surf, options.mesh_size_mm, backend=options.tet_backend,
+                                    progress=progress)
+    timings["tetrahedralize"] = time.perf_counter() - t1
+    nodes, boundary = tm.nodes, tm.boundary
+    size = float(np.ptp(surf.vertices, axis=0).max())
+    floor_tol = 1e-3 * size + 0.05 * _mesh_spacing(nodes, boundary)
+    rest_specs = loads_mod.rest_load_specs(nodes, boundary, orientations, weight_n, floor_tol)
+    grip_specs = loads_mod.grip_load_specs(nodes, boundary, loaded, weight_n,
+                                           options.finger_radius_mm, up=up)
+    specs = rest_specs + grip_specs
+    if wanted is not None:  # the grip specs come in pairs per grip: gravity, pressure
+        by_source = {("rest", id(o)): sp for o, sp in zip(orientations, rest_specs)}
+        by_source.update({(sp.kind, id(g)): sp for g, pair in zip(
+            grips, zip(grip_specs[0::2], grip_specs[1::2])) for sp in pair})
+        specs = [by_source[(kind, id(src))] for kind, src in wanted]
+
+    # FEM: one K, all cases (paper §3.2.1, eq. 3)
+    report(progress, "fem", 0.0)
+    t1 = time.perf_counter()
+    model, solutions = solve_specs(nodes, tm.tets, material, specs,
+                                   backend=options.solver_backend, progress=progress)
+    timings["fem"] = time.perf_counter() - t1
+    for k, v in getattr(model, "timings_s", {}).items():
+        timings[f"fem_{k}"] = v
+    report(progress, "fem", 1.0)
+
+    # verdict (paper §3.2.2) and results on the surface
+    report(progress, "results", 0.0)
+    t1 = time.perf_counter()
+    build_dir = np.asarray(options.build_dir, dtype=np.float64)
+    cases = [evaluate_case(s, sol, material, float(options.lambda_), build_dir)
+             for s, sol in zip(specs, solutions)]
+    per_case = nodal_to_points(tm, np.stack([s.von_mises_nodal for s in solutions]),
+                               surf.vertices)
+    timings["results"] = time.perf_counter() - t1
+    report(progress, "results", 1.0)
+    return CaseAnalysis(surf, tm, specs, solutions, cases, per_case, volume, weight_n,
+                        material.density * volume * 1e-6, loaded, model)
+
+
 def analyze(surface, options=None, progress=None):
     """Printability analysis of a closed surface (paper §3). Returns :class:`AnalysisResult`.
 
+    The load sources (rest orientations and pinch grips, paper §3.1) are found on the
+    full-resolution surface, then :func:`solve_load_cases` does the rest.
     Stages (progress callback names): "loads", "tetrahedralize", "fem", "results".
     """
-    from stressrelief.core import tetmesh as tetmesh_mod
-    from stressrelief.core.surface import Surface
-
     options = options or AnalysisOptions()
     timings = {}
     t0 = time.perf_counter()
     material = check_options(options)
-    if not isinstance(surface, Surface):
-        surface = Surface(*surface)
-    surf = Surface(surface.vertices * float(options.scale), surface.faces)
+    surf = scaled_surface(surface, options.scale)
     warnings = size_warnings(surf)
     lam = float(options.lambda_)
     up = np.asarray(options.up, dtype=np.float64)
-    build_dir = np.asarray(options.build_dir, dtype=np.float64)
-    volume, _ = loads_mod.mass_properties(surf.vertices, surf.faces)
-    weight_n = material.density * volume * 1e-9 * loads_mod.G_MS2
     timings["prepare"] = time.perf_counter() - t0
 
     # loads on the full-resolution surface (paper §3.1)
@@ -306,45 +404,18 @@ def analyze(surface, options=None, progress=None):
     timings["grips"] = time.perf_counter() - t1
     report(progress, "loads", 1.0)
 
-    # one tet mesh (paper §3.2)
-    t1 = time.perf_counter()
-    tm = tetmesh_mod.tetrahedralize(surf, options.mesh_size_mm, backend=options.tet_backend,
-                                    progress=progress)
-    timings["tetrahedralize"] = time.perf_counter() - t1
-    nodes, boundary = tm.nodes, tm.boundary
-    size = float(np.ptp(surf.vertices, axis=0).max())
-    h = _mesh_spacing(nodes, boundary)
-    floor_tol = 1e-3 * size + 0.05 * h
-    specs = loads_mod.rest_load_specs(nodes, boundary, orientations, weight_n, floor_tol)
-    specs += loads_mod.grip_load_specs(nodes, boundary, grips, weight_n,
-                                       options.finger_radius_mm, up=up)
-
-    # FEM: one K, all cases (paper §3.2.1, eq. 3)
-    report(progress, "fem", 0.0)
-    t1 = time.perf_counter()
-    model, solutions = solve_specs(nodes, tm.tets, material, specs,
-                                   backend=options.solver_backend, progress=progress)
-    timings["fem"] = time.perf_counter() - t1
-    for k, v in getattr(model, "timings_s", {}).items():
-        timings[f"fem_{k}"] = v
-    report(progress, "fem", 1.0)
-
-    # verdict (paper §3.2.2) and results on the input surface
-    report(progress, "results", 0.0)
-    t1 = time.perf_counter()
-    cases = [evaluate_case(s, sol, material, lam, build_dir) for s, sol in zip(specs, solutions)]
-    per_case = nodal_to_points(tm, np.stack([s.von_mises_nodal for s in solutions]),
-                               surf.vertices)
-    timings["results"] = time.perf_counter() - t1
+    # tet mesh, load specs, FEM, verdict (paper §3.2)
+    ca = solve_load_cases(surf, options, material, orientations, grips, progress=progress,
+                          timings=timings)
+    cases = ca.cases
     timings["total"] = time.perf_counter() - t0
-    report(progress, "results", 1.0)
     sc, sc_layer = critical_stresses(material, lam)
     return AnalysisResult(
         cases=cases, printable=all(c.failed_criterion is None for c in cases),
         max_von_mises_mpa=max(c.max_von_mises_mpa for c in cases),
         critical_stress_mpa=sc, layer_critical_stress_mpa=sc_layer,
-        tetmesh=tm, surface=surf, surface_von_mises_mpa=per_case.max(axis=0),
-        surface_case_von_mises_mpa=per_case, material=material, options=options,
-        orientations=orientations, grips=grips, volume_mm3=volume,
-        mass_g=material.density * volume * 1e-6, n_dofs=3 * len(nodes), timings_s=timings,
+        tetmesh=ca.tetmesh, surface=surf, surface_von_mises_mpa=ca.surface_von_mises_mpa,
+        surface_case_von_mises_mpa=ca.surface_case_von_mises_mpa, material=material,
+        options=options, orientations=orientations, grips=ca.grips, volume_mm3=ca.volume_mm3,
+        mass_g=ca.mass_g, n_dofs=3 * len(ca.tetmesh.nodes), timings_s=timings,
         warnings=warnings)

@@ -6,10 +6,12 @@
 2. build a :class:`~stressrelief.core.corrections.base.CorrectionState` (paper §4: corrections are
    generated for the load with the highest stress) and collect candidates from every enabled
    correction kind (plug-ins, ``corrections.available()``);
-3. evaluate each candidate on its own corrected surface under the worst failing load case(s)
-   only (``eval_cases``, default 1: the same rest orientation / pinch grip re-applied to a new tet
-   mesh, :func:`evaluate_cases`) and score it with its kind's δe and δv,
-   γ = wψ(0.7·δe + 0.3·δv) (eq. 9);
+3. build each candidate's surface (``candidate.apply(surface)``, the only thing the loop asks of
+   a candidate), evaluate it under the worst failing load case(s) only (``eval_cases``, default
+   1: the same rest orientation / pinch grip re-applied by the analysis pipeline
+   ``analysis.solve_load_cases`` to a new tet mesh, with the candidate's own weight and grip
+   force, :func:`evaluate_cases`) and score it with its kind's δe and δv, which see that whole
+   evaluation, γ = wψ(0.7·δe + 0.3·δv) (eq. 9);
 4. of the candidates that lower σ/σ_allowed of the failed criterion (von Mises or layer
    tension, :func:`overstress_ratio`), apply the lowest-γ one and re-analyse it fully (every
    load case, grips and rest orientations re-derived from the new shape, the grip sites on the
@@ -20,7 +22,8 @@
    left, or none lowers the stress (not passed; the message names the case still too weak and
    by how much). A grip pressure case whose mean contact pressure p under the finger would
    stress even an infinitely thick part above σc (0.64·p, :func:`contact_limited_cases`) stops
-   the loop before any proposal: no shape change helps.
+   the loop before any proposal, unless an enabled kind says it can lower p
+   (``Correction.can_lower_contact_pressure``; thickening cannot).
 
 Evaluation cost: one tet mesh + ``eval_cases`` solves per candidate, plus one full analysis per
 iteration. Thickening proposes ``2^k − 1`` combinations of k ≤ ``max_components`` components.
@@ -111,12 +114,15 @@ def halfspace_von_mises_factor(nu):
     return float(np.abs(sz - sr).max())
 
 
-def contact_limited_cases(result):
-    """Failing grip pressure cases that no shape can save: [(case, pressure MPa)].
+def contact_limited_cases(result, kinds=()):
+    """Failing grip pressure cases that no enabled correction can save: [(case, pressure MPa)].
 
     The mean contact pressure p under the finger (:func:`contact_pressure_mpa`) causes at least
     ``halfspace_von_mises_factor(ν)``·p (0.64·p for ν = 0.36) of von Mises stress even in an
-    arbitrarily thick body; when that is above σc, thickening cannot make the case pass.
+    arbitrarily thick body; when that is above σc, a correction that keeps p (thickening: it
+    adds weight and keeps the patch) cannot make the case pass. Such a case is listed unless one
+    of ``kinds`` (the enabled ``Correction`` s) says it can lower p
+    (``Correction.can_lower_contact_pressure``).
     """
     sc = float(result.critical_stress_mpa)
     k = halfspace_von_mises_factor(float(result.material.nu))
@@ -125,67 +131,83 @@ def contact_limited_cases(result):
         if c.failed_criterion != "von_mises":  # a pressure is compressive, not layer tension
             continue
         p = contact_pressure_mpa(result, c)
-        if k * p > sc:
+        if k * p > sc and not any(kd.can_lower_contact_pressure(result, c) for kd in kinds):
             out.append((c, p))
     return out
 
 
 @dataclass
 class CaseEvaluation:
-    """Stress of a candidate surface under a few load cases (see :func:`evaluate_cases`).
+    """A candidate's whole evaluation under a few load cases (see :func:`evaluate_cases`).
 
-    ``max_overstress``: the largest :func:`overstress_ratio` of the evaluated cases.
+    ``analysis``: its ``analysis.CaseAnalysis`` (surface, tet mesh, load specs, solutions,
+    per-case results, volume, weight, mass, grips with their forces); ``max_overstress``: the
+    largest :func:`overstress_ratio` of the evaluated cases.
     """
 
-    cases: list
-    max_von_mises_mpa: float
-    surface_von_mises_mpa: np.ndarray   # (V,) MPa, max over the evaluated cases
-    tets: int
+    analysis: object
     max_overstress: float = 0.0
+
+    @property
+    def cases(self):
+        return self.analysis.cases
+
+    @property
+    def max_von_mises_mpa(self):
+        return max(c.max_von_mises_mpa for c in self.analysis.cases)
+
+    @property
+    def surface_von_mises_mpa(self):
+        """(V,) MPa at the candidate surface's vertices, max over the evaluated cases."""
+        return self.analysis.surface_von_mises_mpa
+
+    @property
+    def tetmesh(self):
+        return self.analysis.tetmesh
+
+    @property
+    def tets(self):
+        return len(self.analysis.tetmesh.tets)
+
+    @property
+    def mass_g(self):
+        return self.analysis.mass_g
 
 
 def evaluate_cases(surface, options, cases):
-    """Re-analyse ``surface`` under the *same* loads as ``cases`` (CaseResults of an analysis).
+    """Re-analyse ``surface`` under the *same* load sources as ``cases`` (CaseResults).
 
     Used to score candidates (paper §4: corrections are evaluated for the load with the highest
     stress): the rest orientation or pinch grip of each case (``case.load.source``) is re-applied
-    to a new tet mesh of the candidate, with its own weight; the grip search and the other load
-    cases are skipped. Returns a :class:`CaseEvaluation`.
+    to a new tet mesh of the candidate by the analysis pipeline
+    (``analysis.solve_load_cases``), with the candidate's own weight, hence its own grip force
+    (eq. 2); the grip search and the other load cases are skipped. Returns a
+    :class:`CaseEvaluation`; its cases keep the ids of ``cases``.
     """
+    import dataclasses
+
     from stressrelief.core import analysis
-    from stressrelief.core import loads as loads_mod
-    from stressrelief.core import tetmesh as tetmesh_mod
-    from stressrelief.core.surface import Surface
 
     material = analysis.check_options(options)
-    surf = Surface(np.asarray(surface.vertices) * float(options.scale), surface.faces)
-    volume, _ = loads_mod.mass_properties(surf.vertices, surf.faces)
-    weight_n = material.density * volume * 1e-9 * loads_mod.G_MS2
-    tm = tetmesh_mod.tetrahedralize(surf, options.mesh_size_mm, backend=options.tet_backend)
-    nodes, boundary = tm.nodes, tm.boundary
-    size = float(np.ptp(surf.vertices, axis=0).max())
-    h = analysis._mesh_spacing(nodes, boundary)
-    specs = []
-    for case in cases:  # loop over a few load cases
-        src = case.load.source
-        if case.kind == "rest":
-            specs += loads_mod.rest_load_specs(nodes, boundary, [src], weight_n,
-                                               1e-3 * size + 0.05 * h)
-        else:
-            specs += [sp for sp in loads_mod.grip_load_specs(
-                nodes, boundary, [src], weight_n, options.finger_radius_mm, up=options.up)
-                if sp.kind == case.kind]
-    _, solutions = analysis.solve_specs(nodes, tm.tets, material, specs,
-                                        backend=options.solver_backend)
-    res = [analysis.evaluate_case(sp, sol, material, float(options.lambda_),
-                                  np.asarray(options.build_dir, dtype=np.float64))
-           for sp, sol in zip(specs, solutions)]
-    per = analysis.nodal_to_points(tm, np.stack([s.von_mises_nodal for s in solutions]),
-                                   surf.vertices)
+    surf = analysis.scaled_surface(surface, options.scale)
+    orientations = _unique(c.load.source for c in cases if c.kind == "rest")
+    grips = _unique(c.load.source for c in cases if c.kind != "rest")
+    ca = analysis.solve_load_cases(surf, options, material, orientations, grips,
+                                   wanted=[(c.kind, c.load.source) for c in cases])
+    ca.cases = [dataclasses.replace(r, id=c.id) for r, c in zip(ca.cases, cases)]
     sc, sc_layer = analysis.critical_stresses(material, float(options.lambda_))
-    ratio = max(overstress_ratio(c, sc, sc_layer) for c in res)
-    return CaseEvaluation(res, max(c.max_von_mises_mpa for c in res), per.max(axis=0),
-                          len(tm.tets), ratio)
+    ratio = max(overstress_ratio(c, sc, sc_layer) for c in ca.cases)
+    return CaseEvaluation(ca, ratio)
+
+
+def _unique(objects):
+    """The distinct objects (by identity), in first-seen order."""
+    seen, out = set(), []
+    for o in objects:  # a few load sources
+        if id(o) not in seen:
+            seen.add(id(o))
+            out.append(o)
+    return out
 
 
 def _density_kg_m3(options):
@@ -225,11 +247,10 @@ class CorrectionResult:
 
     def corrections_code(self):
         """Table 1 notation, e.g. ``1t`` or ``1t, 1s`` ('' when none)."""
-        letters = {"thicken": "t", "strut": "s", "hollow": "h"}
         counts = {}
         for c in self.corrections:
             counts[c["kind"]] = counts.get(c["kind"], 0) + c.get("count", 1)
-        return ", ".join(f"{n}{letters.get(k, k[:1])}" for k, n in counts.items())
+        return ", ".join(f"{n}{corrections.letter(k)}" for k, n in counts.items())
 
     def table_row(self):
         """The paper's Table 1 columns for this model (MPa, g)."""
@@ -300,13 +321,12 @@ def correct(surface, options=None, methods=("thicken",), max_iterations=5,
     import dataclasses
 
     from stressrelief.core import analysis
-    from stressrelief.core.surface import Surface
 
     t0 = time.perf_counter()
     if options is None:
         options = analysis.AnalysisOptions()
     if float(options.scale) != 1.0:
-        surface = Surface(np.asarray(surface.vertices) * float(options.scale), surface.faces)
+        surface = analysis.scaled_surface(surface, options.scale)
         options = dataclasses.replace(options, scale=1.0)
     if getattr(options, "grip_site_spacing_mm", None) is None:
         # every re-analysis places its grip sites on the input's grid: a local correction then
@@ -336,9 +356,9 @@ def correct(surface, options=None, methods=("thicken",), max_iterations=5,
                                 surface, density, [], timings)
 
     current, result = surface, before
-    limited = contact_limited_cases(before)
+    limited = contact_limited_cases(before, plugins)
     if limited:
-        # no thickening can help (see contact_pressure_mpa): say so instead of trying
+        # no enabled kind can help (see contact_pressure_mpa): say so instead of trying
         c, p = limited[0]
         k = halfspace_von_mises_factor(float(before.material.nu))
         message = (f"no correction can help: load case {c.id} squeezes with "
@@ -381,11 +401,12 @@ def correct(surface, options=None, methods=("thicken",), max_iterations=5,
             except InputError as exc:  # e.g. TetGen left an inverted tet: try the others
                 log.append({**cand.summary(), "skipped": f"not analysable: {exc}"})
                 continue
+            cand.evaluation = ev
             cand.stress_after_mpa = float(ev.max_von_mises_mpa)
             cand.info["overstress_before"] = float(ratio0)
             cand.info["overstress_after"] = float(ev.max_overstress)
-            cand.effectiveness = pl.effectiveness(cand, ev.surface_von_mises_mpa, state)
-            cand.visual_impact = pl.visual_impact(cand, state)
+            cand.effectiveness = pl.effectiveness(cand, ev, state)
+            cand.visual_impact = pl.visual_impact(cand, ev, state)
             cand.cost = pl.cost(cand)
             evaluated.append((cand.cost, k, cand, new_surface, ev))
             log.append(cand.summary())

@@ -266,3 +266,40 @@ def test_grip_site_spacing_is_kept_by_a_small_change_of_area():
     assert loads.grip_site_spacing_mm(30000.0 * 1.03, 2000) == h
     assert np.log2(h) * loads.SPACING_STEPS_PER_OCTAVE == pytest.approx(
         round(np.log2(h) * loads.SPACING_STEPS_PER_OCTAVE), abs=1e-9)
+
+
+def test_grip_search_parameters_and_grip_forces_for_another_weight():
+    """find_grips takes its parameters as keywords or as one GripSearch, with the same grips;
+    grips_for_weight reproduces the search's own forces for the same weight and recomputes F_t,
+    T_z and F_grip (eq. 2) for another: the weight and centre of mass of a part twice as long."""
+    s = examples.dumbbell(ball_radius_mm=15.0, bar_radius_mm=5.0, bar_length_mm=40.0)
+    density, mu_i, mu_rot = 1240.0, 0.5, 2.0
+    g_kw = loads.find_grips(s.vertices, s.faces, density, mu_i, mu_rot, n=3, seed=2,
+                            finger_radius_mm=6.0)
+    search = loads.GripSearch(seed=2, finger_radius_mm=6.0)
+    g_obj = loads.find_grips(s.vertices, s.faces, density, mu_i, mu_rot, n=3, search=search)
+    assert len(g_kw) == 3
+    for a, b in zip(g_kw, g_obj):
+        np.testing.assert_array_equal(a.p1, b.p1)
+        np.testing.assert_array_equal(a.p2, b.p2)
+        assert a.grip_force_n == b.grip_force_n and a.value == b.value
+    vol, com = loads.mass_properties(s.vertices, s.faces)
+    w = density * vol * 1e-9 * loads.G_MS2
+    same = loads.grips_for_weight(g_kw, w, com, (0, 0, 1), mu_i, mu_rot)
+    assert [g.grip_force_n for g in same] == [g.grip_force_n for g in g_kw]
+    assert [g.tangential_torque_nmm for g in same] == [g.tangential_torque_nmm for g in g_kw]
+    # twice the weight, centre of mass 20 mm along +x: every term by hand
+    com2 = com + [20.0, 0.0, 0.0]
+    other = loads.grips_for_weight(g_kw, 2 * w, com2, (0, 0, 1), mu_i, mu_rot)
+    g_hat = np.array([0.0, 0.0, -1.0])
+    for a, b in zip(g_kw, other):
+        f_t = 2 * w * np.linalg.norm(np.cross(a.axis, g_hat))
+        t_z = 2 * w * sum(a.axis @ np.cross(p - com2, g_hat) for p in (a.p1, a.p2))
+        cross = min(f_t, 3.4) * min(abs(t_z), 50.0)
+        force = max(f_t / mu_i + abs(t_z) / mu_rot - 0.011 / mu_i * cross, 0.5)
+        assert b.tangential_force_n == pytest.approx(f_t, rel=1e-12)
+        assert b.tangential_torque_nmm == pytest.approx(t_z, rel=1e-9, abs=1e-12)
+        assert b.grip_force_n == pytest.approx(force, rel=1e-9)
+        np.testing.assert_array_equal(b.p1, a.p1)
+        assert b.meta["weight_n"] == 2 * w
+    assert any(b.grip_force_n > 1.5 * a.grip_force_n for a, b in zip(g_kw, other))

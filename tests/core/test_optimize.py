@@ -2,11 +2,13 @@
 """The correction loop (paper §4): a weak figure, a scanned plane's wing and a scanned human's
 limbs are corrected, a printable block is untouched."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from conftest import shared_model
 
-from stressrelief.core import analysis, examples, optimize, surface
+from stressrelief.core import analysis, corrections, examples, fem, loads, optimize, surface
 
 # coarse but enough: one rest orientation, four pinch grips; with these facets the fourth holds
 # the head alone (both fingers at x < -25 mm) and its gravity case breaks the neck
@@ -212,3 +214,145 @@ def test_scanned_human_limbs_are_corrected_by_thickening():
     row = res.table_row()
     assert row["corrections"].endswith("t")
     assert 1.0 < row["material_after_g"] / row["material_before_g"] < 1.05
+
+
+# ------------------------------------------------------------------ the correction seam (#11)
+# A correction kind is one module: a Candidate subclass with apply(), a Correction subclass with
+# its letter, and register(). This one lives only here and goes through the real loop.
+
+@dataclasses.dataclass
+class _Offset(corrections.Candidate):
+    """Every face of an axis-aligned box moved outward by ``offset_mm`` (exact for a box)."""
+
+    offset_mm: float = 0.0
+
+    def apply(self, surface):
+        v = np.asarray(surface.vertices)
+        centre = 0.5 * (v.min(axis=0) + v.max(axis=0))
+        return corrections.base.surface_like(surface, v + self.offset_mm * np.sign(v - centre))
+
+
+class _OffsetCorrection(corrections.Correction):
+    kind = "test_offset"
+    letter = "o"
+    amounts_mm = (0.5, 1.0, 2.0)
+
+    def propose(self, state):
+        ext = np.ptp(np.asarray(state.surface.vertices), axis=0)
+        return [_Offset(kind=self.kind, description=f"offset {d} mm",
+                        added_volume_mm3=float(np.prod(ext + 2 * d) - np.prod(ext)),
+                        sigma_before_mpa=state.worst_case.max_von_mises_mpa, offset_mm=d)
+                for d in self.amounts_mm]
+
+    def effectiveness(self, candidate, evaluation, state):
+        # the whole evaluation is there: its mass is the offset box's
+        ext = np.ptp(np.asarray(evaluation.analysis.surface.vertices), axis=0)
+        assert evaluation.mass_g == pytest.approx(np.prod(ext) * 1240e-6, rel=1e-9)
+        return float(evaluation.max_von_mises_mpa) / state.critical_stress_mpa
+
+    def visual_impact(self, candidate, evaluation, state):
+        return candidate.offset_mm / float(np.ptp(np.asarray(state.surface.vertices)).max())
+
+
+class _LighterCorrection(_OffsetCorrection):
+    """A kind that says it can lower a finger's pressure (as hollowing will) and proposes
+    nothing."""
+
+    kind = "test_lighter"
+    letter = "l"
+
+    def propose(self, state):
+        return []
+
+    def can_lower_contact_pressure(self, result, case):
+        return True
+
+
+@pytest.fixture
+def test_kinds(monkeypatch):
+    """The two test kinds registered for one test (the registry is restored after it)."""
+    monkeypatch.setattr(corrections.base, "_REGISTRY", dict(corrections.base._REGISTRY))
+    corrections.register(_OffsetCorrection.kind, _OffsetCorrection)
+    corrections.register(_LighterCorrection.kind, _LighterCorrection)
+    return corrections.available()
+
+
+#: a 60 × 4 × 4 mm PLA-like bar (no weak layer direction) held by one pinch: its weight bends
+#: it next to the finger
+BAR_MM = (60.0, 4.0, 4.0)
+BAR_MATERIAL = fem.Material(E=2350.0, nu=0.36, density=1240.0, yield_strength=49.5, name="bar")
+
+
+@pytest.mark.slow
+def test_a_kind_defined_in_a_test_file_runs_through_the_real_loop(test_kinds):
+    assert "test_offset" in test_kinds
+    bar = examples.solid_block(BAR_MM)
+    opts = analysis.AnalysisOptions(material=BAR_MATERIAL, orientations=1, grips=1,
+                                    mesh_size_mm=2.0)
+    sigma0 = analysis.analyze(bar, opts).max_von_mises_mpa
+    # σc at 60 % of the bar's worst stress: a thicker bar bends less (σ ∝ 1/t for its weight)
+    opts = dataclasses.replace(opts, lambda_=0.6 * sigma0 / BAR_MATERIAL.yield_strength)
+    res = optimize.correct(bar, opts, methods=("test_offset",), max_iterations=3,
+                           max_added_volume_frac=20.0)
+    assert not res.before.printable and res.passed, res.message
+    assert all(c.failed_criterion is None for c in res.after.cases)
+    assert res.corrections and all(c["kind"] == "test_offset" for c in res.corrections)
+    assert all(c["overstress_after"] < c["overstress_before"] for c in res.corrections)
+    # Table 1 letter from the kind; the output is the box grown by the applied offsets
+    assert res.corrections_code() == f"{len(res.corrections)}o"
+    grown = 2 * sum(float(c["description"].split()[1]) for c in res.corrections)
+    np.testing.assert_allclose(np.ptp(res.surface.vertices, axis=0), np.add(BAR_MM, grown),
+                               rtol=0, atol=1e-9)
+    assert res.table_row()["material_after_g"] == pytest.approx(
+        np.prod(np.add(BAR_MM, grown)) * 1240e-6, rel=1e-9)
+
+
+def test_contact_stop_rule_asks_each_enabled_kind(test_kinds):
+    """The stop rule of test_contact_limited_case_stops_the_loop_with_its_reason holds for a
+    thickening, but not when an enabled kind says it can lower the finger's pressure."""
+    block = examples.solid_block()
+    opts = analysis.AnalysisOptions(orientations=1, grips=1, mesh_size_mm=15.0)
+    res = analysis.analyze(block, opts)
+    press = [c for c in res.cases if c.kind == "grip_pressure"][0]
+    k = optimize.halfspace_von_mises_factor(res.material.nu)
+    p = optimize.contact_pressure_mpa(res, press)
+    low = dataclasses.replace(res, cases=[dataclasses.replace(press, failed_criterion="von_mises")],
+                              critical_stress_mpa=0.99 * k * p, printable=False)
+    thicken = corrections.get("thicken")
+    assert thicken.can_lower_contact_pressure(low, press) is False
+    assert [c.id for c, _ in optimize.contact_limited_cases(low, [thicken])] == [press.id]
+    lighter = corrections.get("test_lighter")
+    assert optimize.contact_limited_cases(low, [thicken, lighter]) == []
+    out = optimize.correct(block, opts, methods=("thicken", "test_lighter"),
+                           analyze=lambda s, o: low, max_iterations=1)
+    assert "no correction can help" not in out.message
+    out = optimize.correct(block, opts, methods=("thicken",), analyze=lambda s, o: low)
+    assert "no correction can help" in out.message
+
+
+def test_a_candidate_is_squeezed_with_its_own_grip_force():
+    """evaluate_cases re-applies a grip to a candidate with the force of the candidate's own
+    weight and centre of mass (eq. 2), not the force of the shape it corrects."""
+    block = examples.solid_block()
+    opts = analysis.AnalysisOptions(orientations=1, grips=1, mesh_size_mm=15.0)
+    res = analysis.analyze(block, opts)
+    press = [c for c in res.cases if c.kind == "grip_pressure"][0]
+    grav = [c for c in res.cases if c.kind == "grip_gravity"][0]
+    g = press.load.source
+    # the block grown by 30 mm on the side away from both fingers' x
+    far = 1.0 if 0.5 * (g.p1[0] + g.p2[0]) < 20.0 else -1.0
+    v = block.vertices.copy()
+    side = (v[:, 0] > 20.0) if far > 0 else (v[:, 0] < 20.0)
+    v[side, 0] += far * 30.0
+    longer = surface.Surface(v, block.faces)
+    ev = optimize.evaluate_cases(longer, opts, [press, grav])
+    assert [c.id for c in ev.cases] == [press.id, grav.id]
+    w = 70.0 * 30.0 * 20.0 * 1240.0 * 1e-9 * 9.81   # N, the longer block
+    com = 0.5 * (v.min(axis=0) + v.max(axis=0))
+    f_t, t_z = loads.grip_tangential_loads(w, g.axis, g.p1, g.p2, com, (0.0, 0.0, -1.0))
+    force = float(loads.kinoshita_grip_force(f_t, t_z, res.material.mu_i, res.material.mu_rot))
+    assert ev.cases[0].force_n == pytest.approx(force, rel=1e-9)
+    assert ev.cases[0].force_n > 1.2 * press.force_n
+    np.testing.assert_allclose(ev.cases[0].applied_n, -force * g.axis, rtol=1e-9)
+    assert ev.cases[1].force_n == pytest.approx(w, rel=1e-9)
+    assert ev.mass_g == pytest.approx(70.0 * 30.0 * 20.0 * 1240e-6, rel=1e-9)

@@ -15,6 +15,7 @@ from stressrelief.core.corrections.base import (  # noqa: F401
     available,
     gamma_cost,
     get,
+    letter,
     register,
 )
 

@@ -4,12 +4,18 @@
 A correction *kind* ("thicken", "strut", "hollow") is a :class:`Correction` subclass registered with
 :func:`register`. Each iteration of the correction loop (``stressrelief.core.optimize``) builds a
 :class:`CorrectionState` (the current surface, its analysis, its medial axes), asks every enabled
-kind for :class:`Candidate` s (``propose``), re-analyses each candidate's surface, lets the kind
-score it (``effectiveness`` δe and ``visual_impact`` δv) and applies the candidate of lowest cost
+kind for :class:`Candidate` s (``propose``), builds each candidate's surface with
+``candidate.apply(surface)`` (the only thing the loop asks of a candidate), re-analyses it
+(``optimize.evaluate_cases``: its own tet mesh, its own weight and grip forces), lets the kind
+score it from that whole evaluation (``effectiveness`` δe and ``visual_impact`` δv) and applies
+the candidate of lowest cost
 
     γ = wψ · (w_e·δe + w_v·δv),   w_e = 0.7, w_v = 0.3                      (paper §4, eq. 9)
 
-A new kind only has to subclass :class:`Correction` and call ``register``; the loop is unchanged.
+A new kind is one module: a :class:`Candidate` subclass holding what its ``apply`` needs, a
+:class:`Correction` subclass with its ``kind`` and Table 1 ``letter``, and a ``register`` call;
+the loop is unchanged. A kind that can lower the contact pressure under a finger (a lighter
+part is pinched less hard) says so in :meth:`Correction.can_lower_contact_pressure`.
 """
 
 import dataclasses
@@ -116,25 +122,19 @@ def element_stress_envelope(analysis):
 
 @dataclass
 class Candidate:
-    """One proposed correction.
+    """One proposed correction; subclasses (one per kind) hold what :meth:`apply` needs.
 
-    ``region_vertices``: (V,) bool mask of the surface vertices it changes (the component);
-    ``displacement``: (V,3) mm, how each vertex moves (zero outside the region) — corrections that
-    add geometry instead override :meth:`apply`. ``parts`` lists the single components of a
-    combination (paper eq. 12: several non-overlapping thickenings evaluated together).
-    ``base_vertices``/``faces``: set when the kind refined the surface before displacing it (new
-    points on the old faces, original vertices first with their indices): ``displacement`` and
-    ``region_vertices`` then refer to that refined mesh.
-    Evaluation fills ``stress_after_mpa``, ``effectiveness`` (δe), ``visual_impact`` (δv),
-    ``cost`` (γ).
+    ``kind``: the proposing kind; ``description``: one line for the user; ``added_volume_mm3``:
+    the volume it adds (negative when it removes material; the loop's volume budget);
+    ``sigma_before_mpa``: the stress it targets; ``parts``: the single corrections of a
+    combination (paper eq. 12); ``info``: numbers for the log. Evaluation fills ``evaluation``
+    (the loop's ``optimize.CaseEvaluation``: tet mesh, solutions, mass, per-case results),
+    ``stress_after_mpa``, ``effectiveness`` (δe), ``visual_impact`` (δv) and ``cost`` (γ).
     """
 
     kind: str
     description: str
-    region_vertices: np.ndarray
-    displacement: np.ndarray = None
     added_volume_mm3: float = 0.0
-    component_volume_mm3: float = 0.0
     sigma_before_mpa: float = 0.0
     info: dict = field(default_factory=dict)
     parts: list = field(default_factory=list)
@@ -142,49 +142,23 @@ class Candidate:
     effectiveness: float = None
     visual_impact: float = None
     cost: float = None
-    base_vertices: np.ndarray = None
-    faces: np.ndarray = None
-
-    def region_faces(self, faces):
-        """(F,) bool: faces with at least one vertex in the region."""
-        return self.region_vertices[np.asarray(faces)].any(axis=1)
-
-    def overlaps(self, other):
-        return bool(np.any(self.region_vertices & other.region_vertices))
+    evaluation: object = field(default=None, repr=False)
 
     def apply(self, surface):
-        """The corrected Surface (new object; ``surface`` is not modified)."""
-        if self.displacement is None:
-            raise NotImplementedError(f"{self.kind} candidate must override apply()")
-        v = np.asarray(surface.vertices)
-        if self.faces is not None:
-            base = np.asarray(self.base_vertices)
-            if len(base) < len(v) or not np.array_equal(base[:len(v)], v):
-                raise ValueError("candidate was proposed for a different surface")
-            out = surface_like(surface, base + self.displacement)
-            out.faces = np.ascontiguousarray(self.faces, dtype=np.int64)
-            return out
-        if len(v) != len(self.displacement):
-            raise ValueError("candidate was proposed for a different surface")
-        return surface_like(surface, v + self.displacement)
+        """The corrected Surface (a new object; ``surface`` is not modified)."""
+        raise NotImplementedError(f"{self.kind} candidate must define apply()")
 
-    def base_of(self, surface):
-        """(vertices, faces) the displacement applies to (the refined mesh, if any)."""
-        if self.faces is not None:
-            return np.asarray(self.base_vertices), np.asarray(self.faces)
-        return np.asarray(surface.vertices), np.asarray(surface.faces)
+    def summary_fields(self):
+        """Kind-specific JSON-ready numbers for :meth:`summary` (no arrays)."""
+        return {}
 
     def summary(self):
         """JSON-ready description (no arrays)."""
         return {
             "kind": self.kind,
             "description": self.description,
-            "vertices_moved": int(np.count_nonzero(np.any(self.displacement != 0, axis=1)))
-            if self.displacement is not None else None,
-            "max_displacement_mm": float(np.linalg.norm(self.displacement, axis=1).max())
-            if self.displacement is not None and len(self.displacement) else 0.0,
+            **self.summary_fields(),
             "added_volume_mm3": float(self.added_volume_mm3),
-            "component_volume_mm3": float(self.component_volume_mm3),
             "stress_before_mpa": float(self.sigma_before_mpa),
             "stress_after_mpa": None if self.stress_after_mpa is None
             else float(self.stress_after_mpa),
@@ -212,13 +186,23 @@ class Correction:
         """Candidates for the current state (list, possibly empty)."""
         raise NotImplementedError
 
-    def effectiveness(self, candidate, after_surface_stress_mpa, state):
-        """δe of ``candidate`` given the re-analysed per-vertex stress (MPa) of its surface."""
+    def effectiveness(self, candidate, evaluation, state):
+        """δe of ``candidate`` from its whole ``evaluation`` (``optimize.CaseEvaluation``: its
+        surface, tet mesh, solutions, mass, per-case results and per-vertex stress)."""
         raise NotImplementedError
 
-    def visual_impact(self, candidate, state):
-        """δv of ``candidate``."""
+    def visual_impact(self, candidate, evaluation, state):
+        """δv of ``candidate`` (``evaluation`` as for :meth:`effectiveness`)."""
         raise NotImplementedError
+
+    def can_lower_contact_pressure(self, result, case):
+        """Can a correction of this kind lower the mean finger pressure of the grip pressure
+        ``case`` of the AnalysisResult ``result``? The pressure is F_grip over the finger's
+        patch; F_grip grows with the weight (eq. 2). A kind that only adds material (a
+        thickening) cannot, which is the default; a kind that removes weight (hollowing) can.
+        The loop stops before any proposal when no enabled kind can and the pressure alone
+        breaks the part (``optimize.contact_limited_cases``)."""
+        return False
 
     def cost(self, candidate):
         """γ (eq. 9) from the candidate's δe and δv."""
@@ -236,6 +220,12 @@ def register(kind, cls):
 def available():
     """Names of the registered correction kinds."""
     return sorted(_REGISTRY)
+
+
+def letter(kind):
+    """Table 1 letter of the registered kind ``kind`` (its first letter when not registered)."""
+    cls = _REGISTRY.get(kind)
+    return cls.letter if cls is not None and cls.letter != "?" else str(kind)[:1]
 
 
 def get(kind, **params):

@@ -448,7 +448,6 @@ class StrutCorrection(Correction):
         eligible = motion >= RELATIVE_MOTION_SHARE * motion.max()
         gamma = np.where(eligible, cands["gamma"], np.inf)
         order = np.argsort(gamma, kind="stable")[:min(self.n_reanalysed, int(eligible.sum()))]
-        nv = len(state.surface.vertices)
         out = []
         for i in order:  # the few best
             est = {k: (float(a[i]) if np.ndim(a) else a) for k, a in cands.items()
@@ -457,7 +456,6 @@ class StrutCorrection(Correction):
                 kind=self.kind,
                 description=f"strut {cands['diameter_mm'][i]:.2f} mm x "
                             f"{cands['length_mm'][i]:.1f} mm",
-                region_vertices=np.zeros(nv, dtype=bool),
                 added_volume_mm3=float(cands["volume_mm3"][i]),
                 sigma_before_mpa=float(cands["sigma_m_mpa"][i]),
                 p1=cands["p1"][i].copy(), p2=cands["p2"][i].copy(),
@@ -465,7 +463,7 @@ class StrutCorrection(Correction):
                 info={"estimated_gamma": est["gamma"], "visibility": est["visibility"]}))
         return out
 
-    def effectiveness(self, candidate, after_surface_stress_mpa, state):
+    def effectiveness(self, candidate, evaluation, state):
         """δe of eq. 14: its force term as estimated (σ_m is the stress before the strut, as in
         the paper), its volume term from the strut actually built."""
         est = candidate.estimate
@@ -473,7 +471,7 @@ class StrutCorrection(Correction):
         force_term = est["effectiveness"] - W_VOLUME * est["volume_mm3"] / v_o
         return float(force_term + W_VOLUME * candidate.added_volume_mm3 / v_o)
 
-    def visual_impact(self, candidate, state):
+    def visual_impact(self, candidate, evaluation, state):
         return float(visual_impact(candidate.estimate["visibility"], candidate.added_volume_mm3,
                                    state.analysis.volume_mm3))
 

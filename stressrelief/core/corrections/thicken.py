@@ -63,6 +63,7 @@ from stressrelief.core.corrections.base import (
     Correction,
     mesh_volume_mm3,
     register,
+    surface_like,
 )
 from stressrelief.core.triangle_mesh import face_normals_raw
 
@@ -490,7 +491,63 @@ REACHED_TOLERANCE = 0.05
 
 
 @dataclass
-class SolidThickening(Candidate):
+class Thickening(Candidate):
+    """A thickening candidate: vertices displaced, topology kept (paper §4.2).
+
+    ``region_vertices``: (V,) bool mask of the vertices it changes (its components);
+    ``displacement``: (V,3) mm, how each vertex moves (zero outside the region);
+    ``component_volume_mm3``: volume of the thickened components (eq. 12);
+    ``base_vertices``/``faces``: set when the surface was refined before the displacement (new
+    points on the old faces, the original vertices first with their indices); ``displacement``
+    and ``region_vertices`` then refer to that refined mesh. ``parts`` hold each component's
+    region and volumes.
+    """
+
+    region_vertices: np.ndarray = None
+    displacement: np.ndarray = None
+    component_volume_mm3: float = 0.0
+    base_vertices: np.ndarray = None
+    faces: np.ndarray = None
+
+    def region_faces(self, faces):
+        """(F,) bool: faces with at least one vertex in the region."""
+        return self.region_vertices[np.asarray(faces)].any(axis=1)
+
+    def overlaps(self, other):
+        return bool(np.any(self.region_vertices & other.region_vertices))
+
+    def apply(self, surface):
+        """The thickened Surface (new object; ``surface`` is not modified)."""
+        v = np.asarray(surface.vertices)
+        if self.faces is not None:
+            base = np.asarray(self.base_vertices)
+            if len(base) < len(v) or not np.array_equal(base[:len(v)], v):
+                raise ValueError("candidate was proposed for a different surface")
+            out = surface_like(surface, base + self.displacement)
+            out.faces = np.ascontiguousarray(self.faces, dtype=np.int64)
+            return out
+        if len(v) != len(self.displacement):
+            raise ValueError("candidate was proposed for a different surface")
+        return surface_like(surface, v + self.displacement)
+
+    def base_of(self, surface):
+        """(vertices, faces) the displacement applies to (the refined mesh, if any)."""
+        if self.faces is not None:
+            return np.asarray(self.base_vertices), np.asarray(self.faces)
+        return np.asarray(surface.vertices), np.asarray(surface.faces)
+
+    def summary_fields(self):
+        d = self.displacement
+        if d is None:
+            return {"vertices_moved": None, "max_displacement_mm": 0.0,
+                    "component_volume_mm3": float(self.component_volume_mm3)}
+        return {"vertices_moved": int(np.count_nonzero(np.any(d != 0, axis=1))),
+                "max_displacement_mm": float(np.linalg.norm(d, axis=1).max()) if len(d) else 0.0,
+                "component_volume_mm3": float(self.component_volume_mm3)}
+
+
+@dataclass
+class SolidThickening(Thickening):
     """A thickening built as a solid and joined by union (:mod:`offset_solid`): the candidate
     carries its whole new surface (``new_vertices``, ``new_faces``, mm) for the surface of
     ``input_vertex_count`` vertices it was proposed for. ``parts[i]["region"]`` is a mask over
@@ -794,7 +851,7 @@ class ThickenCorrection(Correction):
                 info.update(reached_min_mm=float(min(reached)),
                             reached_over_target=float(min(r / comps[i]["t_t"] for r, i in
                                                           zip(reached, subset))))
-                out.append(Candidate(
+                out.append(Thickening(
                     kind=self.kind, description=desc, region_vertices=region,
                     displacement=disp, added_volume_mm3=mesh_volume_mm3(v + disp, f) - vol0,
                     component_volume_mm3=float(sum(p["component_volume_mm3"] for p in parts)),
@@ -804,15 +861,15 @@ class ThickenCorrection(Correction):
         return out
 
     # -- evaluation
-    def effectiveness(self, candidate, after_surface_stress_mpa, state):
-        s = np.asarray(after_surface_stress_mpa, dtype=np.float64)
+    def effectiveness(self, candidate, evaluation, state):
+        s = np.asarray(evaluation.surface_von_mises_mpa, dtype=np.float64)
         sig = [float(s[p["region"]].max()) for p in candidate.parts]
         candidate.info["sigma_components_after_mpa"] = ", ".join(f"{x:.3f}" for x in sig)
         return effectiveness(sig, state.critical_stress_mpa,
                              [p["added_volume_mm3"] for p in candidate.parts],
                              [p["component_volume_mm3"] for p in candidate.parts])
 
-    def visual_impact(self, candidate, state):
+    def visual_impact(self, candidate, evaluation, state):
         from stressrelief.core import render
 
         up = getattr(state.options, "up", (0, 0, 1)) if state.options is not None else (0, 0, 1)

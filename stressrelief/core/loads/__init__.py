@@ -31,6 +31,7 @@ from stressrelief.core.loads.grips import (
     GripSearch,
     find_grips,
     grip_tangential_loads,
+    grips_for_weight,
     kinoshita_grip_force,
 )
 from stressrelief.core.loads.raycast import RayCaster, ambient_occlusion
@@ -63,6 +64,6 @@ __all__ = [
     "RayCaster", "RestOrientation", "ambient_occlusion", "boundary_face_geometry", "cell_keys",
     "face_geometry", "find_grips", "finger_patch", "floor_nodes", "grid_sites",
     "grip_load_specs", "grip_site_spacing_mm", "grip_tangential_loads", "grip_tractions",
-    "hash_uniform", "hull_faces", "kinoshita_grip_force", "mass_properties", "rest_load_specs",
-    "rest_orientations",
+    "grips_for_weight", "hash_uniform", "hull_faces", "kinoshita_grip_force", "mass_properties",
+    "rest_load_specs", "rest_orientations",
 ]

@@ -10,6 +10,7 @@ greedy choice with the geodesic diversity penalty (:func:`select_diverse`) and t
 Units: mm, N, N·mm, kg/m³, gravity in m/s². Random choices are seeded.
 """
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -365,3 +366,25 @@ def find_grips(vertices, faces, density_kg_m3, mu_i, mu_rot_mm, n=5, up=(0, 0, 1
     cand = grip_values(model, sites, cand, search)
     idx = select_diverse(model, sites, cand, n)
     return make_grips(model, sites, cand, idx, weight_n, -up, mu_i, mu_rot_mm, search)
+
+
+def grips_for_weight(grips, weight_n, centre_of_mass, up, mu_i, mu_rot_mm,
+                     min_force_n=GripSearch.min_force_n):
+    """The same grips (sites, axes) held on a part of weight ``weight_n`` (N) and centre of mass
+    ``centre_of_mass`` (mm): F_t, T_z (:func:`grip_tangential_loads`) and Kinoshita's F_grip
+    (eq. 2) recomputed, gravity along −``up``. A candidate correction keeps the grips of the
+    shape it corrects, but a lighter or heavier candidate is squeezed with its own force.
+    """
+    if not grips:
+        return []
+    axis = np.array([g.axis for g in grips], dtype=np.float64)
+    p1 = np.array([g.p1 for g in grips], dtype=np.float64)
+    p2 = np.array([g.p2 for g in grips], dtype=np.float64)
+    f_t, t_z = grip_tangential_loads(weight_n, axis, p1, p2, np.asarray(centre_of_mass),
+                                     -_unit(up))
+    force = kinoshita_grip_force(f_t, t_z, mu_i, mu_rot_mm, min_force_n=min_force_n)
+    return [dataclasses.replace(
+        g, tangential_force_n=float(f_t[j]), tangential_torque_nmm=float(t_z[j]),
+        grip_force_n=float(force[j]),
+        in_model_range=bool(f_t[j] <= KINOSHITA_FT_MAX_N and abs(t_z[j]) <= KINOSHITA_TZ_MAX_NMM),
+        meta={**g.meta, "weight_n": weight_n}) for j, g in enumerate(grips)]
