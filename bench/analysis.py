@@ -170,8 +170,13 @@ def print_result(r):
               f"{r['peak_analysis_mb'] / r['ccx_peak_mb']:.2f}"
               + (f" | |u_ours - u_ccx| / |u| = {diff:.1e}" if diff is not None else ""))
     for p in r["plan"]:
-        print(f"  planner: {p['route']} for {p['cases']} case(s): predicted {p['predicted_s']:.1f}"
-              f" s, measured {p['measured_s']:.1f} s ({p['flops'] / 1e9:.0f} Gflop)")
+        extra = ""
+        if "iterations" in p:
+            extra = (f"; then CG {p['cg_s']:.1f} s, {min(p['iterations'])}-"
+                     f"{max(p['iterations'])} iterations")
+        print(f"  planner: {p['route']} for {p['cases']} case(s): factorization predicted "
+              f"{p['predicted_s']:.1f} s, measured {p['measured_s']:.1f} s (predicted "
+              f"{p['predicted_flops'] / 1e9:.0f}, actual {p['flops'] / 1e9:.0f} Gflop){extra}")
     sys.stdout.flush()
 
 

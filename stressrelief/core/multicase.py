@@ -354,6 +354,8 @@ class MultiCaseSolver:
         from stressrelief.core import pinned_feti
 
         t0 = time.perf_counter()
+        n_free = self.n - int(np.count_nonzero(np.logical_and.reduce(fixed_masks))) - 6
+        predicted = self._factor_time_estimate(n_free)
         modes = self.near_nullspace_fn(np.ones(self.n, dtype=bool))
         U, info = pinned_feti.solve(self.K, lambda A: factorize(A, self.backend), modes,
                                     fixed_masks, np.column_stack(rhs))
@@ -361,9 +363,12 @@ class MultiCaseSolver:
         self.n_factorizations += 1
         self.timings_s["factorize"] += f.time_s
         self.timings_s["solve"] += time.perf_counter() - t0 - f.time_s
-        self.plan_log.append({"route": "feti", "cases": len(fixed_masks), "predicted_s": 0.0,
-                              "measured_s": f.time_s, "flops": getattr(f, "flops", 0.0),
-                              "predicted_flops": 0.0, "iterations": info["iterations"]})
+        self.plan_log.append({"route": "pinned FETI", "cases": len(fixed_masks),
+                              "predicted_s": predicted, "measured_s": f.time_s,
+                              "flops": getattr(f, "flops", 0.0),
+                              "predicted_flops": self.predicted_flops(n_free),
+                              "iterations": info["iterations"],
+                              "cg_s": time.perf_counter() - t0 - f.time_s})
         self.choice += [f"feti({it} iterations)" for it in info["iterations"]]
         bad = [i for i, ok in enumerate(info["converged"]) if not ok]
         if bad:  # exact factorizations for any case CG did not finish

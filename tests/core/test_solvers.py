@@ -315,7 +315,7 @@ def test_pinned_feti_matches_separate_dirichlet_solves(divisions):
     via_model = fem.Model(nodes, tets, model.material)
     via_model.solver_route = "feti"
     feti = via_model.solve_many(cases)
-    assert via_model.last_solver_plan[0]["route"] == "feti"
+    assert via_model.last_solver_plan[0]["route"] == "pinned FETI"
     for k, sol in enumerate(exact):
         u = sol.displacement.ravel()
         assert np.linalg.norm(U[:, k] - u) < 1e-8 * np.linalg.norm(u), cases[k].name
@@ -334,11 +334,11 @@ def test_planner_takes_feti_when_cases_fix_different_faces():
     auto = fem.Model(nodes, tets, mat)
     got = auto.solve_many(cases)
     assert auto._solver().planned_factorizations >= 3
-    assert auto.last_solver_plan[0]["route"] == "feti", auto.last_solver_plan
+    assert auto.last_solver_plan[0]["route"] == "pinned FETI", auto.last_solver_plan
     plan = fem.Model(nodes, tets, mat)
     plan.solver_route = "plan"
     ref = plan.solve_many(cases)
-    assert plan.last_solver_plan[0]["route"] != "feti"
+    assert plan.last_solver_plan[0]["route"] != "pinned FETI"
     for a, b in zip(got, ref):
         assert np.linalg.norm(a.displacement - b.displacement) < 1e-8 * np.linalg.norm(
             b.displacement)
