@@ -386,15 +386,9 @@ def test_macro_batch_corrects_an_fcstd_object_like_a_single_run(tmp_path):
     single ``stressrelief correct`` of the same file; a bad option fails before any model."""
     import stressrelief
     from stressrelief.core.errors import InputError
-    from tests.cli.test_cli import _freecad
+    from tests.cli.test_cli import block_and_ball_fcstd
 
-    doc = tmp_path / "d.FCStd"
-    _freecad("""
-        d = FreeCAD.newDocument("d")
-        b = d.addObject("Part::Box", "Block"); b.Length = 15
-        s = d.addObject("Part::Sphere", "Ball"); s.Placement.Base = FreeCAD.Vector(50, 0, 0)
-        d.recompute(); d.saveAs({p!r})
-        """, p=str(doc))
+    doc = block_and_ball_fcstd(tmp_path / "d.FCStd")
     manifest = tmp_path / "cad.csv"
     manifest.write_text("path,object,scale\nd.FCStd,Block,2\n")
     opts = {"orientations": 1, "grips": 0, "mesh_size": 4.0}

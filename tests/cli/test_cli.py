@@ -324,14 +324,19 @@ def test_step_file(tmp_path):
     assert exact * 0.99 < vol < exact
 
 
-def test_fcstd_with_object(tmp_path):
-    doc = tmp_path / "d.FCStd"
+def block_and_ball_fcstd(doc):
+    """Write a FreeCAD document ``doc`` with two objects: Block (15x10x10 mm box) and Ball."""
     _freecad("""
         d = FreeCAD.newDocument("d")
         b = d.addObject("Part::Box", "Block"); b.Length = 15
         s = d.addObject("Part::Sphere", "Ball"); s.Placement.Base = FreeCAD.Vector(50, 0, 0)
         d.recompute(); d.saveAs({p!r})
         """, p=str(doc))
+    return doc
+
+
+def test_fcstd_with_object(tmp_path):
+    doc = block_and_ball_fcstd(tmp_path / "d.FCStd")
     js = tmp_path / "s.json"
     r = run("tetra", doc, "--object", "Block", "-o", tmp_path / "m.vtu", "--json", js,
             "--mesh-size", 4)
