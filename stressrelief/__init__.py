@@ -37,6 +37,7 @@ from stressrelief.pipeline import (  # noqa: F401  (re-exported macro API)
     tetmesh_of,
     tetrahedralize_file,
     tetrahedralize_surface,
+    write_result_vtu,
 )
 
 __version__ = "0.1.0"
@@ -131,6 +132,7 @@ def add_analysis(result, doc, source=None, name=None):
                                            name=name or objects.analysis_name(label))
         doc.recompute()
         objects.show_colors(grp)
+    objects.remember_result(grp, result)
     return grp
 
 
@@ -149,6 +151,55 @@ def analyze(obj_or_path, material="PLA", lambda_=0.2, orientations=3, grips=5, m
     result = _with_progress(progress, lambda prog: analyze_result(
         obj_or_path, options, repair=repair, body=body, progress=prog), "Analyze printability")
     return add_analysis(result, _target_doc(obj_or_path, doc), source=obj_or_path, name=name)
+
+
+def show_case(analysis, index):
+    """Show load case ``index`` of a StressAnalysis (-1: the max over all cases): its result mesh
+    coloured with that case's von Mises field, its grip discs or floor plane, and the legend.
+    Returns the field at the result mesh's vertices, MPa (numpy array)."""
+    require_freecad()
+    from stressrelief.core.errors import InputError
+    from stressrelief.freecad import objects
+
+    grp = objects.analysis_group(analysis)
+    if grp is None:
+        raise InputError("select a Stress Analysis (made by Analyze printability)",
+                         defect="wrong_type")
+    return objects.show_case(grp, index)[0]
+
+
+def export_report(analysis, path):
+    """Write the self-contained HTML report (pictures embedded, load-case table, the paper's
+    Table 1 row for a correction, a link back to the model) to ``path``; returns ``path``.
+
+    ``analysis``: a StressAnalysis made in this session (or one of its children, or the
+    ``_corrected`` mesh), or a core AnalysisResult / CorrectionResult.
+    """
+    from stressrelief.core import report
+    from stressrelief.core.errors import InputError
+
+    if not os.fspath(path).lower().endswith((".html", ".htm")):
+        raise InputError(f"report file must end in .html, not {os.path.basename(path)}",
+                         defect="option")
+    result, model = analysis, None
+    if not hasattr(analysis, "cases") and not hasattr(analysis, "before"):
+        require_freecad()
+        from stressrelief.freecad import objects
+
+        grp = objects.analysis_group(analysis)
+        if grp is None:  # the corrected mesh: its analysis is the one named after it
+            grp = objects.analysis_group(getattr(analysis, "Document", None) and
+                                         analysis.Document.getObject(
+                                             f"{analysis.Name}_StressAnalysis"))
+        if grp is None:
+            raise InputError("select a Stress Analysis (made by Analyze printability)",
+                             defect="wrong_type")
+        result = objects.result_of(grp)
+        if result is None:
+            raise InputError(f"'{grp.Label}' was not analysed in this session: run Analyze "
+                             "printability again to export its report", defect="wrong_type")
+        model = grp.Document.FileName or None
+    return report.write_html_report(os.fspath(path), result, model_path=model)
 
 
 def save_analysis_document(path, result, source_name="model"):
@@ -220,6 +271,8 @@ def medial_axis(source, n_samples=20000, separation_angle_deg=100.0, seed=0, k=4
         if result is not None:
             objects.show_colors(grp)
         objects.show_medial(feat)
+    if result is not None:
+        objects.remember_result(grp, result)
     return feat
 
 
@@ -274,6 +327,7 @@ def add_correction(result, doc, source=None, name=None):
         feat, grp = objects.make_corrected(doc, result, source=source, name=name)
         doc.recompute()
         objects.show_colors(grp)
+    objects.remember_result(grp, result)
     return feat
 
 

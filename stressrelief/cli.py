@@ -105,7 +105,12 @@ def build_parser():
     _add_analysis_options(p)
     p.add_argument("--fcstd", metavar="FILE",
                    help="write a FreeCAD document with the model and the analysis objects")
-    p.add_argument("--report", metavar="DIR", help="write report.md with stress pictures")
+    p.add_argument("--report", metavar="DIR",
+                   help="write report.md with stress pictures and report.html (one file, "
+                        "pictures embedded)")
+    p.add_argument("--vtu", metavar="FILE",
+                   help="write the quadratic tet mesh with, per load case, displacement (mm), "
+                        "von Mises and layer stress (MPa) as point data (ParaView)")
     p.set_defaults(func=cmd_analyze)
 
     p = sub.add_parser("correct", help="thicken until every load case passes",
@@ -121,7 +126,8 @@ def build_parser():
     p.add_argument("--max-iterations", type=_positive_int, default=5, metavar="N",
                    help="correction iterations at most (default 5)")
     p.add_argument("--report", metavar="DIR",
-                   help="write correction.md (paper Table 1 row) and before/after reports")
+                   help="write correction.md (paper Table 1 row), before/after reports and "
+                        "correction.html (one file, pictures embedded)")
     p.set_defaults(func=cmd_correct)
     _add_batch_parser(sub)
     return parser
@@ -217,7 +223,7 @@ def analysis_options(args):
 def cmd_analyze(args):
     from stressrelief.core import analysis
 
-    for path, exts in ((args.fcstd, (".fcstd",)), (args.json, None)):
+    for path, exts in ((args.fcstd, (".fcstd",)), (args.vtu, (".vtu",)), (args.json, None)):
         if path and exts:
             _check_output(path, exts)
     if args.report:
@@ -234,6 +240,10 @@ def cmd_analyze(args):
         from stressrelief.core import report
 
         data["report"] = os.path.abspath(report.write_report(args.report, result))
+        data["report_html"] = os.path.abspath(report.write_html_report(
+            os.path.join(args.report, "report.html"), result, model_path=args.model))
+    if args.vtu:
+        data["vtu"] = os.path.abspath(stressrelief.write_result_vtu(args.vtu, result))
     if args.fcstd:
         stressrelief.save_analysis_document(args.fcstd, result, source_name=args.model)
         data["fcstd"] = os.path.abspath(args.fcstd)
@@ -272,8 +282,12 @@ def cmd_correct(args):
     data = result.to_json()
     data.update(model=os.path.abspath(args.model), output=os.path.abspath(args.output))
     if args.report:
+        from stressrelief.core import report
+
         data["report"] = os.path.abspath(stressrelief.write_correction_report(args.report,
                                                                               result))
+        data["report_html"] = os.path.abspath(report.write_html_report(
+            os.path.join(args.report, "correction.html"), result, model_path=args.model))
     if args.json:
         _write_json(args.json, data)
     row = result.table_row()

@@ -212,3 +212,30 @@ def correct_result(surf, options=None, methods=("thicken",), max_iterations=5, p
 
     return optimize.correct(surf, options or analysis_options(), methods=tuple(methods),
                             max_iterations=max_iterations, progress=progress)
+
+
+def write_result_vtu(path, result):
+    """Write an ``AnalysisResult``'s quadratic tet mesh as VTK XML (ParaView) with, per load case
+    ``<id>``, point data ``<id>_displacement_mm`` (N,3), ``<id>_von_mises_MPa`` and
+    ``<id>_layer_stress_MPa`` (normal stress across the print layers, n_b^T sigma n_b, of the
+    nodal stresses), and cell data ``<id>_von_mises_max_MPa`` (each tet's max over its Gauss
+    points, whose max is the case's reported max). Returns ``path``."""
+    import numpy as np
+
+    from stressrelief.core import mesh_io
+
+    tm = result.tetmesh
+    n_b = np.asarray(result.options.build_dir, dtype=np.float64)
+    n_b = n_b / np.linalg.norm(n_b)
+    # Voigt xx, yy, zz, xy, yz, zx -> n^T sigma n
+    weights = np.array([n_b[0] ** 2, n_b[1] ** 2, n_b[2] ** 2, 2 * n_b[0] * n_b[1],
+                        2 * n_b[1] * n_b[2], 2 * n_b[2] * n_b[0]])
+    point_data, cell_data = {}, {}
+    for case in result.cases:  # a handful of load cases
+        sol = case.solution
+        point_data[f"{case.id}_displacement_mm"] = np.asarray(sol.displacement)
+        point_data[f"{case.id}_von_mises_MPa"] = np.asarray(sol.von_mises_nodal)
+        point_data[f"{case.id}_layer_stress_MPa"] = np.asarray(sol.stress_nodal) @ weights
+        cell_data[f"{case.id}_von_mises_max_MPa"] = np.asarray(sol.von_mises_qp).max(axis=1)
+    mesh_io.write_vtu(os.fspath(path), tm.nodes, tm.tets, point_data, cell_data)
+    return path

@@ -23,7 +23,7 @@ say() { printf 'setup: %s\n' "$*" >&2; }
 APT_PKGS=(freecad calculix-ccx libsuitesparse-dev libopenblas0-pthread python3-dev python3-pip
           python3-numpy python3-scipy python3-pil python3-lxml cython3 python3-setuptools
           python3-wheel python3-distributed)
-# chromium: the batch summary page is tested in a real headless browser
+# chromium: the batch summary page and the HTML report are tested in a real headless browser
 [ "$WANT_TEST" = 1 ] && APT_PKGS+=(python3-pytest xvfb xauth chromium)
 missing=()
 for p in "${APT_PKGS[@]}"; do
@@ -105,6 +105,12 @@ if [ "$WANT_TEST" = 1 ]; then
   if [ ! -x "$TOOLS/bin/ruff" ]; then
     say "installing ruff into $TOOLS"
     "$FC_PY" -m pip install -q --disable-pip-version-check --target "$TOOLS" "ruff==0.8.6" >&2
+  fi
+  # meshio reads the --vtu files back in the tests (appended to sys.path: Debian's numpy wins)
+  if [ ! -d "$TOOLS/meshio" ]; then
+    say "installing meshio into $TOOLS"
+    "$FC_PY" -m pip install -q --disable-pip-version-check --no-deps --target "$TOOLS" \
+      "meshio==5.3.5" rich pygments markdown-it-py mdurl >&2
   fi
 fi
 exit 0

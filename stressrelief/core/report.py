@@ -191,3 +191,113 @@ def write_correction_report(directory, result):
     with open(path, "w", encoding="utf-8") as fh:
         fh.write("\n".join(lines) + "\n")
     return path
+
+
+# ------------------------------------------------------------------------- self-contained HTML
+HTML_STYLE = ("body{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}"
+              "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #999;"
+              "padding:3px 8px;text-align:left}th{background:#eee}img{max-width:100%}"
+              ".fail{color:#b00}")
+
+
+def _inline_html(text):
+    """Markdown inline subset of our reports -> HTML: escaping, **bold**, [text](link)."""
+    import html
+    import re
+
+    out = html.escape(text, quote=False)
+    out = re.sub(r"\*\*(.+?)\*\*", r"<b>\1</b>", out)
+    return re.sub(r"\[([^\]]+)\]\(([^)]+)\)", r'<a href="\2">\1</a>', out)
+
+
+def _image_html(directory, alt, name):
+    import base64
+    import html
+
+    with open(os.path.join(directory, name), "rb") as fh:
+        data = base64.b64encode(fh.read()).decode("ascii")
+    return f'<p><img alt="{html.escape(alt)}" src="data:image/png;base64,{data}"></p>'
+
+
+def markdown_to_html(markdown, directory):
+    """HTML body of a report written by this module (headings, tables, lists, pictures,
+    paragraphs), pictures read from ``directory`` and embedded as data: URLs."""
+    import re
+
+    body, table, items = [], [], []
+
+    def flush(keep_items=False):
+        if table:
+            cells = [[c.strip() for c in r.strip().strip("|").split("|")] for r in table]
+            html_rows = [f"<tr>{''.join(f'<th>{_inline_html(c)}</th>' for c in cells[0])}</tr>"]
+            html_rows += [f"<tr>{''.join(f'<td>{_inline_html(c)}</td>' for c in r)}</tr>"
+                          for r in cells[1:]]
+            body.append("<table>" + "".join(html_rows) + "</table>")
+            table.clear()
+        if items and not keep_items:
+            body.append("<ul>" + "".join(f"<li>{_inline_html(i)}</li>" for i in items) + "</ul>")
+            items.clear()
+
+    for line in markdown.splitlines():
+        if line.startswith("|"):
+            if not re.fullmatch(r"\|(\s*-{3,}\s*\|)+", line.strip()):
+                table.append(line)
+            continue
+        flush(keep_items=line.startswith("- "))
+        image = re.fullmatch(r"!\[([^\]]*)\]\(([^)]+)\)", line.strip())
+        heading = re.match(r"(#{1,6}) (.*)", line)
+        if image:
+            body.append(_image_html(directory, image.group(1), image.group(2)))
+        elif heading:
+            level = len(heading.group(1))
+            body.append(f"<h{level}>{_inline_html(heading.group(2))}</h{level}>")
+        elif line.startswith("- "):
+            items.append(line[2:])
+        elif line.strip():
+            body.append(f"<p>{_inline_html(line)}</p>")
+    flush()
+    return "\n".join(body)
+
+
+def html_page(title, sections, model_path=None):
+    """A whole HTML page of body ``sections`` with a link back to the model file."""
+    import html
+    import pathlib
+
+    link = ""
+    if model_path:
+        p = pathlib.Path(os.path.abspath(os.fspath(model_path)))
+        link = (f'<p>Model: <a href="{html.escape(p.as_uri())}">{html.escape(p.name)}</a>'
+                f" ({html.escape(str(p))})</p>")
+    return (f"<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>{html.escape(title)}"
+            f"</title><style>{HTML_STYLE}</style></head><body>\n{link}\n"
+            + "\n<hr>\n".join(sections) + "\n</body></html>\n")
+
+
+def write_html_report(path, result, model_path=None, resolution=512):
+    """One self-contained HTML file (pictures embedded) of an ``AnalysisResult`` or a
+    ``CorrectionResult`` (Table 1 row, then the analyses before and after), with a link back to
+    ``model_path``. The content is the Markdown report's; returns ``path``."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        if hasattr(result, "before"):
+            md = write_correction_report(tmp, result)
+            sections = []
+            for sub in (md, os.path.join(tmp, "before", "report.md"),
+                        os.path.join(tmp, "after", "report.md")):
+                with open(sub, encoding="utf-8") as fh:
+                    text = fh.read()
+                if sub == md:  # the sub-reports follow on the page instead of being linked
+                    text = "\n".join(li for li in text.splitlines()
+                                     if not li.startswith("Reports: "))
+                sections.append(markdown_to_html(text, os.path.dirname(sub)))
+            title = "Stress Relief correction"
+        else:
+            md = write_report(tmp, result, resolution=resolution)
+            with open(md, encoding="utf-8") as fh:
+                sections = [markdown_to_html(fh.read(), tmp)]
+            title = "Stress Relief printability report"
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(html_page(title, sections, model_path))
+    return path

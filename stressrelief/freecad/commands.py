@@ -13,6 +13,7 @@ import FreeCAD
 import FreeCADGui
 
 from stressrelief.freecad import convert, objects, taskpanels
+from stressrelief.freecad.taskpanels import QT_TRANSLATE_NOOP
 
 ICON_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(
     os.path.abspath(__file__)))), "icons")
@@ -39,13 +40,24 @@ class BaseCommand:
     def command_name(cls):
         return PREFIX + cls.NAME
 
+    NEEDS_SELECTION = True
+
     def GetResources(self):
         return {"Pixmap": icon_path(self.command_name()), "MenuText": self.MENU_TEXT,
                 "ToolTip": self.TOOLTIP}
 
     def IsActive(self):
-        # active with any document open: a wrong selection is explained rather than greyed out
-        return FreeCAD.ActiveDocument is not None and not FreeCADGui.Control.activeDialog()
+        """Greyed out unless a document is open, no task panel is, and exactly one object this
+        command takes is selected (run anyway, e.g. from a macro, it says what is wrong)."""
+        if FreeCAD.ActiveDocument is None or FreeCADGui.Control.activeDialog():
+            return False
+        if not self.NEEDS_SELECTION:
+            return True
+        sel = FreeCADGui.Selection.getSelection()
+        try:
+            return len(sel) == 1 and self.target(sel[0]) is not None
+        except (AttributeError, RuntimeError, ReferenceError):  # an object being deleted
+            return False
 
     def selected_object(self):
         """The one selected object this command takes, or None after telling the user why."""
@@ -72,6 +84,11 @@ class BaseCommand:
         closed = kind != "part" or obj.Shape.Solids or any(s.isClosed() for s in obj.Shape.Shells)
         return obj if kind in self.ACCEPTS and closed else None
 
+    def call_text(self, obj):
+        """Without a PANEL: the Python line that is run and recorded for ``obj``."""
+        ref = f"App.getDocument({obj.Document.Name!r}).getObject({obj.Name!r})"
+        return self.CALL.format(obj=ref)
+
     def Activated(self):
         obj = self.selected_object()
         if obj is None:
@@ -79,10 +96,12 @@ class BaseCommand:
         if self.PANEL is None:
             from PySide import QtCore, QtGui
 
-            ref = f"App.getDocument({obj.Document.Name!r}).getObject({obj.Name!r})"
+            call = self.call_text(obj)
+            if call is None:
+                return
             QtGui.QApplication.setOverrideCursor(QtCore.Qt.WaitCursor)
             try:
-                taskpanels.run_recorded("stressrelief", self.CALL.format(obj=ref))
+                taskpanels.run_recorded("stressrelief", call)
             finally:
                 QtGui.QApplication.restoreOverrideCursor()
             return
@@ -91,41 +110,51 @@ class BaseCommand:
 
 class Tetrahedralize(BaseCommand):
     NAME = "Tetrahedralize"
-    MENU_TEXT = "Tetrahedralize"
-    TOOLTIP = ("Add a FEM mesh of quadratic (10-node) tetrahedra of the selected Part solid or "
-               "Mesh object")
+    MENU_TEXT = QT_TRANSLATE_NOOP("StressRelief_Tetrahedralize", "Tetrahedralize")
+    TOOLTIP = QT_TRANSLATE_NOOP(
+        "StressRelief_Tetrahedralize",
+        "Add a FEM mesh of quadratic (10-node) tetrahedra of the selected Part solid or "
+        "Mesh object")
     PANEL = taskpanels.TetrahedralizePanel
 
 
 class Analyze(BaseCommand):
     NAME = "Analyze"
-    MENU_TEXT = "Analyze printability"
-    TOOLTIP = ("Rest and pinch-grip load cases, 10-node FEM and a printability verdict for the "
-               "selected Part solid or Mesh object (Stava et al. 2012, section 3)")
+    MENU_TEXT = QT_TRANSLATE_NOOP("StressRelief_Analyze", "Analyze printability")
+    TOOLTIP = QT_TRANSLATE_NOOP(
+        "StressRelief_Analyze",
+        "Rest and pinch-grip load cases, 10-node FEM and a printability verdict for the "
+        "selected Part solid or Mesh object (Stava et al. 2012, section 3)")
     PANEL = taskpanels.AnalyzePanel
 
 
 class Correct(BaseCommand):
     NAME = "Correct"
-    MENU_TEXT = "Correct automatically"
-    TOOLTIP = ("Thicken the selected object until every load case is below the critical "
-               "stress (struts, hollowing: not available yet); adds <name>_corrected and its "
-               "analysis (Stava et al. 2012, section 4)")
+    MENU_TEXT = QT_TRANSLATE_NOOP("StressRelief_Correct", "Correct automatically")
+    TOOLTIP = QT_TRANSLATE_NOOP(
+        "StressRelief_Correct",
+        "Thicken the selected object until every load case is below the critical "
+        "stress (struts, hollowing: not available yet); adds <name>_corrected and its "
+        "analysis (Stava et al. 2012, section 4)")
     PANEL = taskpanels.CorrectPanel
 
 
 class Thicken(BaseCommand):
     NAME = "Thicken"
-    MENU_TEXT = "Thicken weak parts"
-    TOOLTIP = "Only the thickening correction (paper section 4.2) on the selected object"
+    MENU_TEXT = QT_TRANSLATE_NOOP("StressRelief_Thicken", "Thicken weak parts")
+    TOOLTIP = QT_TRANSLATE_NOOP(
+        "StressRelief_Thicken",
+        "Only the thickening correction (paper section 4.2) on the selected object")
     PANEL = taskpanels.ThickenPanel
 
 
 class MedialAxis(BaseCommand):
     NAME = "MedialAxis"
-    MENU_TEXT = "Medial axis"
-    TOOLTIP = ("Show the interior medial axis of the selected Stress Analysis as points coloured "
-               "by the max von Mises stress of the nearest tets (Stava et al. 2012, section 4.1)")
+    MENU_TEXT = QT_TRANSLATE_NOOP("StressRelief_MedialAxis", "Medial axis")
+    TOOLTIP = QT_TRANSLATE_NOOP(
+        "StressRelief_MedialAxis",
+        "Show the interior medial axis of the selected Stress Analysis as points coloured "
+        "by the max von Mises stress of the nearest tets (Stava et al. 2012, section 4.1)")
     ACCEPTS = ("analysis",)
     CALL = "stressrelief.medial_axis({obj})"
 
@@ -134,9 +163,11 @@ class AddStrut(BaseCommand):
     """Ctrl+click two points on one object in the 3D view, then run: a strut joins them."""
 
     NAME = "AddStrut"
-    MENU_TEXT = "Add strut"
-    TOOLTIP = ("Join two points picked on the selected object (Ctrl+click both) with a strut whose "
-               "ends blend into the surface; adds <name>_strut (Stava et al. 2012, section 4.3)")
+    MENU_TEXT = QT_TRANSLATE_NOOP("StressRelief_AddStrut", "Add strut")
+    TOOLTIP = QT_TRANSLATE_NOOP(
+        "StressRelief_AddStrut",
+        "Join two points picked on the selected object (Ctrl+click both) with a strut whose "
+        "ends blend into the surface; adds <name>_strut (Stava et al. 2012, section 4.3)")
 
     def Activated(self):
         sel = FreeCADGui.Selection.getSelectionEx()
@@ -152,7 +183,69 @@ class AddStrut(BaseCommand):
         taskpanels.run_recorded("stressrelief", f"stressrelief.add_strut({ref}, {p1}, {p2})")
 
 
-COMMANDS = [Tetrahedralize, Analyze, Correct, Thicken, MedialAxis, AddStrut]
+class ShowLoads(BaseCommand):
+    NAME = "ShowLoads"
+    MENU_TEXT = QT_TRANSLATE_NOOP("StressRelief_ShowLoads", "Show load cases")
+    TOOLTIP = QT_TRANSLATE_NOOP(
+        "StressRelief_ShowLoads",
+        "Step to the next load case of the selected Stress Analysis: its von Mises colours, its "
+        "grip discs or floor, and the legend (after the last case: the max over all cases)")
+    ACCEPTS = ("analysis",)
+    CALL = "stressrelief.show_case({obj}, {index})"
+
+    def call_text(self, obj):
+        nxt = int(getattr(obj, "ShownCase", -1)) + 1
+        index = nxt if nxt < len(obj.CaseIds) else -1
+        ref = f"App.getDocument({obj.Document.Name!r}).getObject({obj.Name!r})"
+        return self.CALL.format(obj=ref, index=index)
+
+
+class Report(BaseCommand):
+    NAME = "Report"
+    MENU_TEXT = QT_TRANSLATE_NOOP("StressRelief_Report", "Export report")
+    TOOLTIP = QT_TRANSLATE_NOOP(
+        "StressRelief_Report",
+        "Write the selected Stress Analysis as one HTML file: verdict, load-case table, stress "
+        "pictures embedded, the Table 1 row of a correction, a link to the model")
+    ACCEPTS = ("analysis",)
+    CALL = "stressrelief.export_report({obj}, {path!r})"
+    #: set by tests and scripts to skip the file dialog
+    OUTPUT_PATH = None
+
+    def call_text(self, obj):
+        path = self.OUTPUT_PATH
+        if path is None:
+            from PySide import QtGui
+
+            doc_file = obj.Document.FileName
+            start = os.path.join(os.path.dirname(doc_file) if doc_file else os.getcwd(),
+                                 f"{obj.Name}.html")
+            path = QtGui.QFileDialog.getSaveFileName(
+                FreeCADGui.getMainWindow(), taskpanels.translate("StressRelief", "Export report"),
+                start, "HTML (*.html)")[0]
+            if not path:
+                return None
+        ref = f"App.getDocument({obj.Document.Name!r}).getObject({obj.Name!r})"
+        return self.CALL.format(obj=ref, path=os.fspath(path))
+
+
+class Preferences(BaseCommand):
+    NAME = "Preferences"
+    MENU_TEXT = QT_TRANSLATE_NOOP("StressRelief_Preferences", "Preferences...")
+    TOOLTIP = QT_TRANSLATE_NOOP("StressRelief_Preferences",
+                                "Default mesh size, material, lambda and repair for every command")
+    NEEDS_SELECTION = False
+
+    def IsActive(self):
+        return True
+
+    def Activated(self):
+        FreeCADGui.addModule("FreeCADGui")
+        FreeCADGui.doCommand('FreeCADGui.showPreferences("Stress Relief")')
+
+
+COMMANDS = [Tetrahedralize, Analyze, Correct, Thicken, MedialAxis, AddStrut, ShowLoads, Report,
+            Preferences]
 
 
 def register():

@@ -16,19 +16,14 @@ import numpy as np
 
 from stressrelief.freecad import convert
 
-#: colour stops of the stress map, blue (0) -> red (critical stress); matches the report's legend
-COLOR_STOPS = np.array([[0.17, 0.48, 0.71], [0.67, 0.85, 0.91], [1.0, 1.0, 0.75],
-                        [0.99, 0.68, 0.38], [0.84, 0.10, 0.11]])
-
 
 def stress_colors(values_mpa, vmax_mpa):
-    """(V,) MPa -> list of (r, g, b) float tuples, 0..vmax_mpa mapped over COLOR_STOPS."""
-    t = np.clip(np.asarray(values_mpa, dtype=np.float64) / max(float(vmax_mpa), 1e-300), 0, 1)
-    x = t * (len(COLOR_STOPS) - 1)
-    i = np.minimum(x.astype(int), len(COLOR_STOPS) - 2)
-    f = (x - i)[:, None]
-    rgb = COLOR_STOPS[i] * (1 - f) + COLOR_STOPS[i + 1] * f
-    return [tuple(c) for c in rgb.tolist()]
+    """(V,) MPa -> list of (r, g, b) float tuples: 0..vmax_mpa over the report's colour map
+    (``core.render.colormap``, Turbo), clipped above ``vmax_mpa``."""
+    from stressrelief.core import render
+
+    t = np.asarray(values_mpa, dtype=np.float64) / max(float(vmax_mpa), 1e-300)
+    return [tuple(c) for c in (render.colormap(t) / 255.0).tolist()]
 
 
 @contextlib.contextmanager
@@ -42,6 +37,25 @@ def transaction(doc, title):
         doc.abortTransaction()
         raise
     doc.commitTransaction()
+
+
+#: results behind the analyses made in this session, for the HTML report: "doc/group" -> the
+#: core AnalysisResult or CorrectionResult (the few latest; a reopened document has none)
+RESULTS = {}
+MAX_RESULTS_KEPT = 4
+
+
+def remember_result(grp, result):
+    key = f"{grp.Document.Name}/{grp.Name}"
+    RESULTS.pop(key, None)
+    RESULTS[key] = result
+    while len(RESULTS) > MAX_RESULTS_KEPT:
+        RESULTS.pop(next(iter(RESULTS)))
+
+
+def result_of(grp):
+    """The core result behind analysis group ``grp`` if made in this session, else None."""
+    return RESULTS.get(f"{grp.Document.Name}/{grp.Name}")
 
 
 def safe_name(s):
@@ -163,7 +177,8 @@ def make_stress_analysis(doc, result, source_label="", name="StressAnalysis"):
 
     The caller opens the undo transaction. Children: ``<name>_VonMises`` (Mesh::Feature with
     per-vertex colours, 0..critical stress), ``<name>_Grips`` and ``<name>_RestFaces`` (Part
-    markers) and ``<name>_FEM`` (a FEM analysis with the worst case as a mechanical result).
+    markers), ``<name>_LoadCases`` (grip discs or floor plane per case, hidden until shown) and
+    ``<name>_FEM`` (a FEM analysis with one mechanical result per load case).
     """
     import FreeCAD
 
@@ -203,44 +218,61 @@ def make_stress_analysis(doc, result, source_label="", name="StressAnalysis"):
         ("App::PropertyFloatList", "CaseMaxVonMisesMPa",
          [float(c.max_von_mises_mpa) for c in result.cases],
          "max von Mises of each load case (order of LoadCases), MPa"),
+        ("App::PropertyStringList", "CaseIds", [c.id for c in result.cases],
+         "load case ids (order of LoadCases)"),
+        ("App::PropertyStringList", "CaseKinds", [c.kind for c in result.cases],
+         "load case kinds: rest, grip_gravity, grip_pressure"),
+        ("App::PropertyStringList", "CaseFailed",
+         [c.failed_criterion or "" for c in result.cases],
+         "failed criterion of each case, empty when it passes"),
         ("App::PropertyStringList", "Warnings", list(result.warnings), "analysis warnings"),
     ]
     for ptype, pname, value, tip in results:
         _set(grp, ptype, pname, "Results", value, tip, read_only=True)
+    _set(grp, "App::PropertyInteger", "ShownCase", "Display", -1,
+         "load case the result mesh shows (index into LoadCases; -1: max over all cases)")
     _store_tet_stresses(grp, result)
 
     children = [_stress_mesh(doc, result, f"{name}_VonMises"),
                 _grip_markers(doc, result, f"{name}_Grips"),
-                _rest_markers(doc, result, f"{name}_RestFaces")]
+                _rest_markers(doc, result, f"{name}_RestFaces"),
+                _case_markers(doc, result, f"{name}_LoadCases")]
     fem = _fem_result(doc, result, f"{name}_FEM")
     grp.Group = [c for c in children if c is not None] + ([fem] if fem is not None else [])
     if FreeCAD.GuiUp:
         from stressrelief.freecad import viewproviders
 
         viewproviders.ViewProviderStressAnalysis(grp.ViewObject)
-        for c in children[1:]:
+        for c in children[1:3]:
             if c is not None:
                 c.ViewObject.ShapeColor = (0.1, 0.6, 0.1)
                 c.ViewObject.LineWidth = 3.0
+        if children[3] is not None:
+            for m in children[3].Group:
+                m.ViewObject.Visibility = False
+                m.ViewObject.ShapeColor = (0.2, 0.2, 0.2)
+                m.ViewObject.Transparency = 40
     return grp
 
 
 def display_surface(result):
-    """``(vertices, faces, von Mises (V,) MPa)`` to colour: the input surface with the results
-    mapped onto it, or the tet mesh's boundary when that is finer (a CAD box tessellates into
-    8 vertices, which would show nothing of the stress field)."""
+    """``(vertices, faces, von Mises (C, V) MPa per load case)`` to colour: the input surface
+    with the results mapped onto it, or the tet mesh's boundary when that is finer (a CAD box
+    tessellates into 8 vertices, which would show nothing of the stress field)."""
     surf = result.surface
     tm = result.tetmesh
     corners = tm.boundary[:, :3]
     used, inverse = np.unique(corners, return_inverse=True)
     if len(used) <= len(surf.vertices):
-        return surf.vertices, surf.faces, np.asarray(result.surface_von_mises_mpa, dtype=float)
-    vm = np.max([np.asarray(c.solution.von_mises_nodal)[used] for c in result.cases], axis=0)
-    return tm.nodes[used], inverse.reshape(-1, 3), vm
+        per_case = np.asarray(result.surface_case_von_mises_mpa, dtype=float)
+        return surf.vertices, surf.faces, per_case.reshape(len(result.cases), -1)
+    per_case = np.array([np.asarray(c.solution.von_mises_nodal)[used] for c in result.cases])
+    return tm.nodes[used], inverse.reshape(-1, 3), per_case
 
 
 def _stress_mesh(doc, result, name):
-    vertices, faces, vm = display_surface(result)
+    vertices, faces, per_case = display_surface(result)
+    vm = per_case.max(axis=0) if len(per_case) else np.zeros(len(vertices))
     feat = doc.addObject("Mesh::Feature", name)
     feat.Mesh = convert.arrays_to_mesh(vertices, faces)
     # scale to the field's own max so the distribution shows even far below sigma_c
@@ -253,8 +285,70 @@ def _stress_mesh(doc, result, name):
          float(result.critical_stress_mpa), "sigma_c, MPa", read_only=True)
     _set(feat, "App::PropertyFloatList", "VonMisesMPa", "Stress", vm.tolist(),
          "max von Mises over the load cases at each vertex, MPa", read_only=True)
+    _set(feat, "App::PropertyFloatList", "CaseVonMisesMPa", "Stress", per_case.ravel().tolist(),
+         "von Mises of each load case at each vertex (case-major, CountPoints per case), MPa",
+         read_only=True)
+    feat.setEditorMode("CaseVonMisesMPa", 2)
     feat.Label = f"{name} (0..{vmax:.3g} MPa)"
     return feat
+
+
+def case_field(grp, index):
+    """``(von Mises (V,) MPa at the result mesh's vertices, colour scale max MPa, title)`` of
+    load case ``index`` (-1: the max over all cases, as after the analysis). A case's scale
+    ends at its reported max von Mises (at a Gauss point, above the vertex values)."""
+    mesh = stress_mesh_of(grp)
+    vm = np.asarray(mesh.VonMisesMPa, dtype=np.float64)
+    if index < 0:
+        return vm, float(mesh.ColorScaleMaxMPa), "max over all load cases"
+    per_case = np.asarray(getattr(mesh, "CaseVonMisesMPa", []), dtype=np.float64)
+    if per_case.size != len(grp.CaseIds) * len(vm):
+        from stressrelief.core.errors import InputError
+
+        raise InputError(f"'{grp.Label}' holds no per-case stresses (made by an older Stress "
+                         "Relief): run Analyze printability again", defect="wrong_type")
+    field = per_case.reshape(len(grp.CaseIds), -1)[index]
+    # up to the case's reported (Gauss-point) max, so a failing case's scale holds sigma_c
+    vmax = max(float(field.max()), float(grp.CaseMaxVonMisesMPa[index]), 1e-12)
+    return field, vmax, f"{grp.CaseIds[index]} ({grp.CaseKinds[index]})"
+
+
+def case_markers_of(grp):
+    """The Part features marking each load case (discs, floor), in case order, or []."""
+    for obj in grp.Group:
+        if obj.Name.endswith("_LoadCases") and obj.isDerivedFrom("App::DocumentObjectGroup"):
+            return list(obj.Group)
+    return []
+
+
+def show_case(grp, index):
+    """Show load case ``index`` (-1: the max over all cases): the result mesh coloured with its
+    von Mises field (0..its max, the report's map), its grip discs or floor plane, and in the
+    GUI the legend. Returns ``(field (V,) MPa, colour scale max MPa)``."""
+    import FreeCAD
+
+    index = int(index)
+    if not -1 <= index < len(grp.CaseIds):
+        from stressrelief.core.errors import InputError
+
+        raise InputError(f"'{grp.Label}' has load cases 0..{len(grp.CaseIds) - 1}, not {index}",
+                         defect="option")
+    mesh = stress_mesh_of(grp)
+    field, vmax, title = case_field(grp, index)
+    mesh.VertexColors = stress_colors(field, vmax)
+    grp.ShownCase = index
+    if FreeCAD.GuiUp:
+        from stressrelief.freecad import legend
+
+        for k, marker in enumerate(case_markers_of(grp)):
+            if marker.ViewObject is not None:
+                marker.ViewObject.Visibility = k == index
+        if mesh.ViewObject is not None:
+            mesh.ViewObject.Visibility = True
+            mesh.ViewObject.Coloring = False
+            mesh.ViewObject.Coloring = True
+        legend.show(grp, 0.0, vmax, float(grp.CriticalStressMPa), title)
+    return field, vmax
 
 
 def show_colors(group):
@@ -272,6 +366,12 @@ def show_colors(group):
             for child in obj.Group:  # the FEM result mesh would hide the coloured surface
                 if child.ViewObject is not None:
                     child.ViewObject.Visibility = False
+    mesh = stress_mesh_of(group) if is_stress_analysis(group) else None
+    if mesh is not None:  # the legend of what the mesh shows: the max over all load cases
+        from stressrelief.freecad import legend
+
+        legend.show(group, 0.0, float(mesh.ColorScaleMaxMPa), float(group.CriticalStressMPa),
+                    "max over all load cases")
 
 
 def _grip_markers(doc, result, name):
@@ -309,8 +409,50 @@ def _rest_markers(doc, result, name):
     return obj
 
 
+def _case_markers(doc, result, name):
+    """A group of one Part feature per load case, hidden until the case is shown: the two finger
+    patches of a grip as discs of the finger radius facing along the grip axis, or the floor a
+    rest case stands on as a square plane under the model."""
+    import FreeCAD
+    import Part
+
+    if not result.cases:
+        return None
+    r = float(result.options.finger_radius_mm)
+    lo, hi = result.surface.vertices.min(axis=0), result.surface.vertices.max(axis=0)
+    half = 0.75 * float(np.linalg.norm(hi - lo))
+    group = doc.addObject("App::DocumentObjectGroup", name)
+    markers = []
+    for k, case in enumerate(result.cases):  # a handful of load cases
+        src = getattr(case.load, "source", None)
+        if hasattr(src, "p1"):
+            axis = FreeCAD.Vector(*[float(x) for x in src.axis])
+            shapes = [Part.Face(Part.Wire(Part.makeCircle(r, FreeCAD.Vector(*map(float, p)),
+                                                          axis)))
+                      for p in (src.p1, src.p2)]
+            shapes.append(Part.makeLine(*(FreeCAD.Vector(*map(float, p))
+                                          for p in (src.p1, src.p2))))
+        elif hasattr(src, "contact_point_mm"):
+            n = np.asarray(src.normal, dtype=np.float64)
+            c = np.asarray(src.contact_point_mm, dtype=np.float64)
+            u = np.cross(n, [1.0, 0, 0] if abs(n[0]) < 0.9 else [0, 1.0, 0])
+            u /= np.linalg.norm(u)
+            v = np.cross(n, u)
+            corners = [c + half * (a * u + b * v) for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+            pts = [FreeCAD.Vector(*p) for p in np.array(corners).tolist()]
+            shapes = [Part.Face(Part.makePolygon(pts + [pts[0]]))]
+        else:
+            continue
+        marker = doc.addObject("Part::Feature", f"{name}_{k}")
+        marker.Shape = Part.makeCompound(shapes)
+        marker.Label = f"{name} {case.id} ({case.kind})"
+        markers.append(marker)
+    group.Group = markers
+    return group
+
+
 def _fem_result(doc, result, name):
-    """FEM analysis with the tet mesh and the worst case as a mechanical result."""
+    """FEM analysis with the tet mesh and one mechanical result per load case."""
     import FreeCAD
 
     try:
@@ -319,28 +461,31 @@ def _fem_result(doc, result, name):
     except ImportError:  # FEM workbench Python part missing: the rest still works
         FreeCAD.Console.PrintWarning("Stress Relief: FEM module not found, no FEM result\n")
         return None
-    worst = result.worst_case
-    if worst is None or worst.solution is None:
+    cases = [c for c in result.cases if c.solution is not None]
+    if not cases:
         return None
-    sol = worst.solution
     tm = result.tetmesh
     ana = ObjectsFem.makeAnalysis(doc, name)
     rm = ObjectsFem.makeMeshResult(doc, f"{name}_Mesh")
     rm.FemMesh = convert.femmesh_from_arrays(tm.nodes, tm.tets)
-    res = ObjectsFem.makeResultMechanical(doc, f"{name}_{worst.id}")
-    res.Mesh = rm
-    n = len(tm.nodes)
-    u = np.asarray(sol.displacement, dtype=np.float64)
-    s = np.asarray(sol.stress_nodal, dtype=np.float64)  # xx, yy, zz, xy, yz, zx
-    res.NodeNumbers = list(range(1, n + 1))
-    res.DisplacementVectors = [FreeCAD.Vector(*p) for p in u.tolist()]
-    res.DisplacementLengths = np.linalg.norm(u, axis=1).tolist()
-    res.NodeStressXX, res.NodeStressYY, res.NodeStressZZ = (s[:, k].tolist() for k in range(3))
-    res.NodeStressXY, res.NodeStressYZ, res.NodeStressXZ = (s[:, k].tolist() for k in (3, 4, 5))
-    res.vonMises = np.asarray(sol.von_mises_nodal, dtype=np.float64).tolist()
-    resulttools.fill_femresult_stats(res)
     ana.addObject(rm)
-    ana.addObject(res)
+    n = len(tm.nodes)
+    for case in cases:  # one result per load case, as the FEM workbench's result tools want
+        sol = case.solution
+        res = ObjectsFem.makeResultMechanical(doc, f"{name}_{case.id}")
+        res.Mesh = rm
+        u = np.asarray(sol.displacement, dtype=np.float64)
+        s = np.asarray(sol.stress_nodal, dtype=np.float64)  # xx, yy, zz, xy, yz, zx
+        res.NodeNumbers = list(range(1, n + 1))
+        res.DisplacementVectors = [FreeCAD.Vector(*p) for p in u.tolist()]
+        res.DisplacementLengths = np.linalg.norm(u, axis=1).tolist()
+        res.NodeStressXX, res.NodeStressYY, res.NodeStressZZ = (s[:, k].tolist()
+                                                                for k in range(3))
+        res.NodeStressXY, res.NodeStressYZ, res.NodeStressXZ = (s[:, k].tolist()
+                                                                for k in (3, 4, 5))
+        res.vonMises = np.asarray(sol.von_mises_nodal, dtype=np.float64).tolist()
+        resulttools.fill_femresult_stats(res)
+        ana.addObject(res)
     return ana
 
 

@@ -10,6 +10,15 @@ import FreeCADGui
 
 from stressrelief.freecad import preferences
 
+
+def QT_TRANSLATE_NOOP(context, text):  # noqa: N802 (Qt's name, which lupdate looks for)
+    """Marks ``text`` for translation; returns it unchanged (translated where shown)."""
+    return text
+
+
+def translate(context, text):
+    return FreeCAD.Qt.translate(context, text) if hasattr(FreeCAD, "Qt") else text
+
 #: the panel on screen, so GUI tests and macros can drive it
 ACTIVE = None
 
@@ -155,3 +164,89 @@ class CorrectPanel(AnalyzePanel):
 
 class ThickenPanel(CorrectPanel):
     FIXED_METHODS = True
+
+
+def stress_text(mpa):
+    """A stress as the user's unit schema shows it (MPa, or psi with an imperial schema)."""
+    return FreeCAD.Units.Quantity(f"{float(mpa)!r} MPa").UserString
+
+
+class LoadCasesPanel:
+    """Issue 17 load-case browser, opened by double-clicking a StressAnalysis: one row per load
+    case (kind, max von Mises, sigma/sigma_c, failed criterion) below a row for the max over all
+    cases. Selecting a row shows that case (``stressrelief.show_case``, recorded as a macro
+    line): the result mesh recoloured with its field, its grip discs or floor, the legend."""
+
+    HEADERS = (QT_TRANSLATE_NOOP("StressRelief", "case"), QT_TRANSLATE_NOOP("StressRelief", "kind"),
+               QT_TRANSLATE_NOOP("StressRelief", "max von Mises"),
+               QT_TRANSLATE_NOOP("StressRelief", "σ/σc"),
+               QT_TRANSLATE_NOOP("StressRelief", "failed"))
+
+    def __init__(self, grp):
+        global ACTIVE
+        from PySide import QtGui
+
+        self.grp = grp
+        self.form = QtGui.QWidget()
+        self.form.setWindowTitle(translate("StressRelief", "Load cases"))
+        layout = QtGui.QVBoxLayout(self.form)
+        verdict = (translate("StressRelief", "printable") if grp.Printable
+                   else translate("StressRelief", "NOT printable"))
+        self.summary = QtGui.QLabel(f"{grp.Label}: {verdict}; σc = "
+                                    f"{stress_text(grp.CriticalStressMPa)}")
+        self.summary.setWordWrap(True)
+        layout.addWidget(self.summary)
+        self.table = QtGui.QTableWidget(len(grp.CaseIds) + 1, len(self.HEADERS))
+        self.table.setHorizontalHeaderLabels([translate("StressRelief", h)
+                                              for h in self.HEADERS])
+        self.table.setSelectionBehavior(QtGui.QAbstractItemView.SelectRows)
+        self.table.setSelectionMode(QtGui.QAbstractItemView.SingleSelection)
+        self.table.setEditTriggers(QtGui.QAbstractItemView.NoEditTriggers)
+        sigma_c = float(grp.CriticalStressMPa)
+        rows = [(translate("StressRelief", "all"), translate("StressRelief", "max over cases"),
+                 float(grp.MaxVonMisesMPa), "")]
+        rows += [(cid, kind, float(vm), failed) for cid, kind, vm, failed in
+                 zip(grp.CaseIds, grp.CaseKinds, grp.CaseMaxVonMisesMPa, grp.CaseFailed)]
+        for r, (cid, kind, vm, failed) in enumerate(rows):
+            cells = (cid, kind, stress_text(vm), f"{vm / sigma_c:.3f}", failed or "—")
+            for c, text in enumerate(cells):
+                self.table.setItem(r, c, QtGui.QTableWidgetItem(text))
+        self.table.resizeColumnsToContents()
+        layout.addWidget(self.table)
+        from stressrelief.freecad import objects
+
+        shown = int(getattr(grp, "ShownCase", -1))
+        self.table.selectRow(shown + 1)
+        objects.show_case(grp, shown)  # the colours and legend of the row selected
+        self.table.itemSelectionChanged.connect(self.on_select)
+        ACTIVE = self
+
+    def call_text(self, index):
+        return (f"stressrelief.show_case(App.getDocument({self.grp.Document.Name!r})"
+                f".getObject({self.grp.Name!r}), {int(index)})")
+
+    def select_case(self, index):
+        """Show case ``index`` (-1: the max over all cases), as selecting its row does."""
+        self.table.selectRow(int(index) + 1)
+
+    def on_select(self):
+        rows = sorted({i.row() for i in self.table.selectedItems()})
+        if rows:
+            run_recorded("stressrelief", self.call_text(rows[0] - 1))
+
+    def accept(self):
+        return self.reject()
+
+    def reject(self):
+        global ACTIVE
+        FreeCADGui.Control.closeDialog()
+        gdoc = FreeCADGui.getDocument(self.grp.Document.Name)
+        if gdoc is not None and gdoc.getInEdit() is not None:
+            gdoc.resetEdit()
+        ACTIVE = None
+        return True
+
+    def getStandardButtons(self):
+        from PySide import QtGui
+
+        return int(QtGui.QDialogButtonBox.Close)

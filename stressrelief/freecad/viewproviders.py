@@ -32,7 +32,45 @@ class BaseViewProvider:
 
 
 class ViewProviderStressAnalysis(BaseViewProvider):
+    """Double-click opens the load-case browser; the legend goes when the analysis is hidden or
+    deleted."""
+
     ICON = "StressRelief_Analyze.svg"
 
     def claimChildren(self):
         return list(getattr(self.Object, "Group", []))
+
+    def doubleClicked(self, vobj):
+        import FreeCADGui
+
+        FreeCADGui.ActiveDocument.setEdit(vobj.Object.Name)
+        return True
+
+    def setEdit(self, vobj, mode=0):
+        import FreeCADGui
+
+        from stressrelief.freecad import taskpanels
+
+        if mode != 0:
+            return None
+        FreeCADGui.Control.showDialog(taskpanels.LoadCasesPanel(vobj.Object))
+        return True
+
+    def unsetEdit(self, vobj, mode=0):
+        import FreeCADGui
+
+        if FreeCADGui.Control.activeDialog():
+            FreeCADGui.Control.closeDialog()
+        return True
+
+    def onChanged(self, vobj, prop):
+        if prop == "Visibility" and not vobj.Visibility:
+            from stressrelief.freecad import legend
+
+            legend.hide(vobj.Object)
+
+    def onDelete(self, vobj, subelements):
+        from stressrelief.freecad import legend
+
+        legend.hide(vobj.Object)
+        return True

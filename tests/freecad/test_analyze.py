@@ -48,7 +48,7 @@ class TestAnalyzeMacro(unittest.TestCase):
 
     def test_2_children(self):
         kids = {o.Name.replace("Block_StressAnalysis_", ""): o for o in self.group.Group}
-        self.assertEqual(set(kids), {"VonMises", "Grips", "RestFaces", "FEM"})
+        self.assertEqual(set(kids), {"VonMises", "Grips", "RestFaces", "LoadCases", "FEM"})
         mesh = kids["VonMises"]
         self.assertEqual(len(mesh.VertexColors), mesh.Mesh.CountPoints)
         self.assertEqual(len(mesh.VonMisesMPa), mesh.Mesh.CountPoints)
@@ -58,28 +58,58 @@ class TestAnalyzeMacro(unittest.TestCase):
                                delta=0.5 * self.group.MaxVonMisesMPa)
         self.assertEqual(len(kids["Grips"].Shape.Solids), 2)  # the two finger sites
         results = [o for o in kids["FEM"].Group if o.isDerivedFrom("Fem::FemResultObject")]
-        self.assertEqual(len(results), 1)
-        res = results[0]
-        self.assertEqual(len(res.vonMises), res.Mesh.FemMesh.NodeCount)
-        # nodal stresses of the worst case, of the order of its Gauss-point maximum: extrapolated
-        # from the Gauss points to the corners (which can overshoot them: 0.113 against 0.105
-        # MPa here) and averaged between elements
-        self.assertLessEqual(max(res.vonMises), 1.5 * self.group.MaxVonMisesMPa)
-        self.assertGreater(max(res.vonMises), 0.5 * self.group.MaxVonMisesMPa)
-        self.assertTrue(res.Label.endswith(self.group.WorstCase), res.Label)
+        # one FEM result per load case, each that case's field
+        self.assertEqual([r.Label.rsplit("_FEM_", 1)[1] for r in results], list(self.group.CaseIds))
+        for res, case_max in zip(results, self.group.CaseMaxVonMisesMPa):
+            self.assertEqual(len(res.vonMises), res.Mesh.FemMesh.NodeCount)
+            # nodal stresses, of the order of the case's Gauss-point maximum: extrapolated
+            # from the Gauss points to the corners (which can overshoot them) and averaged
+            self.assertLessEqual(max(res.vonMises), 1.5 * case_max)
+            self.assertGreater(max(res.vonMises), 0.5 * case_max)
+        self.assertEqual(len({max(r.vonMises) for r in results}), len(results))
         # input unchanged
         box = self.box
         self.assertEqual((box.Shape.Volume, box.Shape.hashCode(), box.Placement.isIdentity()),
                          self.shape_before)
 
     def test_3_colors(self):
-        from stressrelief.freecad.objects import COLOR_STOPS, stress_colors
+        """The report's colour map (core.render.colormap, Turbo), 0..vmax, clipped above."""
+        from stressrelief.core import render
+        from stressrelief.freecad.objects import stress_colors
 
         c = np.array(stress_colors([0.0, 5.0, 10.0, 20.0], 10.0))
-        np.testing.assert_allclose(c[0], COLOR_STOPS[0])
-        np.testing.assert_allclose(c[2], COLOR_STOPS[-1])
-        np.testing.assert_allclose(c[3], COLOR_STOPS[-1])  # clipped above the critical stress
-        np.testing.assert_allclose(c[1], COLOR_STOPS[2])
+        ref = render.colormap(np.array([0.0, 0.5, 1.0])) / 255.0
+        np.testing.assert_allclose(c[:3], ref)
+        np.testing.assert_allclose(c[3], ref[2])  # clipped above the scale's max
+        self.assertGreater(c[2][0], 0.4)   # red end ...
+        self.assertGreater(c[0][2], c[0][0])  # ... blue start
+
+    def test_3b_show_case(self):
+        """Each case's own field on the result mesh, 0..its max; -1 restores the envelope."""
+        from stressrelief.freecad import objects
+
+        g = self.group
+        mesh = objects.stress_mesh_of(g)
+        envelope = list(mesh.VertexColors)
+        fields = []
+        for k in range(len(g.CaseIds)):
+            f = stressrelief.show_case(g, k)
+            self.assertEqual(g.ShownCase, k)
+            self.assertEqual(len(f), mesh.Mesh.CountPoints)
+            np.testing.assert_allclose(
+                np.array(mesh.VertexColors)[:, :3],
+                np.array(objects.stress_colors(f, max(f.max(), g.CaseMaxVonMisesMPa[k]))),
+                atol=1e-6)  # colours are stored as 8-bit-ish floats
+            fields.append(f)
+        vm = np.asarray(mesh.VonMisesMPa)
+        np.testing.assert_allclose(np.max(fields, axis=0), vm, rtol=1e-12)
+        self.assertGreater(np.abs(fields[0] - fields[1]).max(), 0.1 * vm.max())
+        stressrelief.show_case(g, -1)
+        self.assertEqual(list(mesh.VertexColors), envelope)
+        with self.assertRaises(stressrelief.core.errors.InputError):
+            stressrelief.show_case(g, len(g.CaseIds))
+        markers = objects.case_markers_of(g)
+        self.assertEqual(len(markers), len(g.CaseIds))
 
     def test_4_save_reopen(self):
         with tempfile.TemporaryDirectory() as tmp:
@@ -90,7 +120,8 @@ class TestAnalyzeMacro(unittest.TestCase):
                 g = d.getObject("Block_StressAnalysis")
                 self.assertTrue(g.Printable)
                 self.assertAlmostEqual(g.MaxVonMisesMPa, self.group.MaxVonMisesMPa)
-                self.assertEqual(len(g.Group), 4)
+                self.assertEqual(len(g.Group), 5)
+                self.assertEqual(len(g.CaseIds), 3)
             finally:
                 FreeCAD.closeDocument(d.Name)
 

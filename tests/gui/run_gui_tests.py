@@ -6,6 +6,7 @@ end the process with os._exit so the exit code reaches the shell. Prints "GUI: N
 Screenshots go to tests-out/gui/.
 """
 
+import faulthandler
 import os
 import sys
 import traceback
@@ -48,6 +49,63 @@ def _screenshot(filename):
     assert os.path.getsize(path) > 1000, path
 
 
+def _assert_not_uniform(path):
+    """A picture that shows something: many colours and a spread of intensities."""
+    import numpy as np
+    from PIL import Image
+
+    img = np.asarray(Image.open(path).convert("RGB"), dtype=np.float64)
+    colours = len(np.unique(img.reshape(-1, 3).astype(np.int64) @ [65536, 256, 1]))
+    assert img.std() > 10.0 and colours > 50, (path, img.std(), colours)
+    return img
+
+
+def _open_panel(obj, command):
+    """Select ``obj`` alone, run ``command``; returns the task panel it opened."""
+    from stressrelief.freecad import taskpanels
+
+    FreeCADGui.Selection.clearSelection()
+    FreeCADGui.Selection.addSelection(obj)
+    FreeCADGui.runCommand(command)
+    FreeCADGui.updateGui()
+    panel = taskpanels.ACTIVE
+    assert panel is not None and FreeCADGui.Control.activeDialog(), f"no {command} panel"
+    return panel
+
+
+def _add_figure(doc):
+    """The weak figure (a body on a 4 mm neck) as a Mesh feature ``Figure`` of ``doc``."""
+    from stressrelief.core import examples
+    from stressrelief.freecad import convert
+
+    surf = examples.weak_figure(neck_diameter_mm=4.0, segments=12)
+    fig = doc.addObject("Mesh::Feature", "Figure")
+    fig.Mesh = convert.arrays_to_mesh(surf.vertices, surf.faces)
+    doc.recompute()
+    return fig
+
+
+def _figure_analysis(docname):
+    """The weak figure (a body on a 4 mm neck: its grip case fails) analysed through the
+    Analyze task panel. Returns (doc, figure, group, the panel's recorded call)."""
+    doc = _new_doc(docname)
+    doc.UndoMode = 1
+    fig = _add_figure(doc)
+    panel = _open_panel(fig, "StressRelief_Analyze")
+    panel.form.material.setCurrentText("PLA")
+    panel.form.lambda_.setValue(0.2)
+    panel.form.orientations.setValue(1)
+    panel.form.grips.setValue(1)
+    panel.form.meshSize.setValue(16.0)
+    panel.form.repair.setChecked(False)
+    call = panel.call_text()
+    assert panel.accept(), _status()
+    FreeCADGui.updateGui()
+    grps = [o for o in doc.Objects if o.Name.endswith("_StressAnalysis")]
+    assert len(grps) == 1, [o.Name for o in doc.Objects]
+    return doc, fig, grps[0], call
+
+
 def _new_doc(name):
     doc = FreeCAD.newDocument(name)
     FreeCADGui.updateGui()
@@ -82,9 +140,13 @@ def test_preferences_page_loads():
 
 def test_tetrahedralize_without_selection_says_so():
     _activate()
+    from stressrelief.freecad import commands
+
     doc = _new_doc("SRGuiEmpty")
     FreeCADGui.Selection.clearSelection()
-    FreeCADGui.runCommand(TETRA)
+    FreeCADGui.updateGui()
+    assert not FreeCADGui.Command.get(TETRA).isActive(), "active without a selection"
+    commands.Tetrahedralize().Activated()  # as a macro calling it anyway would
     FreeCADGui.updateGui()
     assert not FreeCADGui.Control.activeDialog(), "a task panel opened without a selection"
     assert "select exactly one object" in _status(), _status()
@@ -93,15 +155,42 @@ def test_tetrahedralize_without_selection_says_so():
 
 def test_tetrahedralize_wrong_selection_says_so():
     _activate()
+    from stressrelief.freecad import commands
+
     doc = _new_doc("SRGuiWrong")
     plane = doc.addObject("Part::Plane", "Plane")
     doc.recompute()
     FreeCADGui.Selection.addSelection(plane)
-    FreeCADGui.runCommand(TETRA)
+    FreeCADGui.updateGui()
+    assert not FreeCADGui.Command.get(TETRA).isActive(), "active on an open Part::Plane"
+    commands.Tetrahedralize().Activated()
     FreeCADGui.updateGui()
     assert not FreeCADGui.Control.activeDialog()
     assert "is not a Part solid" in _status(), _status()
     assert [o.Name for o in doc.Objects] == ["Plane"]
+
+
+def test_commands_greyed_without_selection():
+    """Issue 17: with nothing selected every command that needs a selection is inactive."""
+    _activate()
+    from stressrelief.freecad import commands
+
+    doc = _new_doc("SRGuiGreyed")
+    FreeCADGui.Selection.clearSelection()
+    FreeCADGui.updateGui()
+    for cls in commands.COMMANDS:
+        active = FreeCADGui.Command.get(cls.command_name()).isActive()
+        assert active == (not cls.NEEDS_SELECTION), (cls.command_name(), active)
+        res = cls().GetResources()
+        assert res["ToolTip"] and res["MenuText"] and res["Pixmap"].endswith(".svg"), res
+    box = doc.addObject("Part::Box", "Box")
+    doc.recompute()
+    FreeCADGui.Selection.addSelection(box)
+    FreeCADGui.updateGui()
+    assert FreeCADGui.Command.get("StressRelief_Analyze").isActive()
+    assert not FreeCADGui.Command.get("StressRelief_ShowLoads").isActive()  # not an analysis
+    menu = [c for c in FreeCADGui.activeWorkbench().listMenus()]
+    assert "Stress Relief" in menu, menu
 
 
 def test_tetrahedralize_box_in_gui_and_undo():
@@ -157,18 +246,11 @@ def test_task_panel_cancel_adds_nothing():
 
 def test_analyze_box_in_gui_and_undo():
     _activate()
-    from stressrelief.freecad import taskpanels
-
     doc = _new_doc("SRGuiAnalyze")
     box = doc.addObject("Part::Box", "Block")
     box.Length, box.Width, box.Height = 40.0, 30.0, 20.0
     doc.recompute()
-    FreeCADGui.Selection.clearSelection()
-    FreeCADGui.Selection.addSelection(box)
-    FreeCADGui.runCommand("StressRelief_Analyze")
-    FreeCADGui.updateGui()
-    panel = taskpanels.ACTIVE
-    assert panel is not None and FreeCADGui.Control.activeDialog(), "no task panel"
+    panel = _open_panel(box, "StressRelief_Analyze")
     assert panel.form.material.currentText() == "PLA"
     panel.form.orientations.setValue(1)
     panel.form.grips.setValue(1)
@@ -238,16 +320,22 @@ MEDIAL = "StressRelief_MedialAxis"
 
 def test_medial_axis_command_wrong_selection_says_so():
     _activate()
+    from stressrelief.freecad import commands
+
     doc = _new_doc("SRGuiMedialWrong")
     FreeCADGui.Selection.clearSelection()
-    FreeCADGui.runCommand(MEDIAL)
+    FreeCADGui.updateGui()
+    assert not FreeCADGui.Command.get(MEDIAL).isActive()
+    commands.MedialAxis().Activated()  # greyed out, but a macro may still call it
     FreeCADGui.updateGui()
     assert "select exactly one object (a Stress Analysis)" in _status(), _status()
     assert len(doc.Objects) == 0
     box = doc.addObject("Part::Box", "Box")
     doc.recompute()
     FreeCADGui.Selection.addSelection(box)
-    FreeCADGui.runCommand(MEDIAL)
+    FreeCADGui.updateGui()
+    assert not FreeCADGui.Command.get(MEDIAL).isActive()
+    commands.MedialAxis().Activated()
     FreeCADGui.updateGui()
     assert "'Box' (Part::Box) is not a Stress Analysis" in _status(), _status()
     assert [o.Name for o in doc.Objects] == ["Box"]
@@ -332,10 +420,145 @@ def test_same_numbers_gui_and_cli():
     assert rc == (0 if grps[0].Printable else 1)
 
 
-TESTS = [v for k, v in sorted(globals().items()) if k.startswith("test_") and callable(v)]
+def test_load_case_browser_legend_and_markers():
+    """Issue 17 item 1-2: double-click opens the case list; a case recolours the mesh, shows its
+    discs or floor and a legend with sigma_c; screenshots of a failing grip and a rest case."""
+    _activate()
+    import numpy as np
+
+    from stressrelief.freecad import legend, objects, taskpanels
+
+    doc, fig, grp, _call = _figure_analysis("SRGuiCases")
+    fig.ViewObject.Visibility = False
+    FreeCADGui.Selection.clearSelection()
+    grp.ViewObject.Proxy.doubleClicked(grp.ViewObject)
+    FreeCADGui.updateGui()
+    panel = taskpanels.ACTIVE
+    assert isinstance(panel, taskpanels.LoadCasesPanel), panel
+    n = len(grp.CaseIds)
+    table = panel.table
+    assert table.rowCount() == n + 1
+    rows = [[table.item(r, c).text() for c in range(table.columnCount())] for r in range(n + 1)]
+    sigma_c = grp.CriticalStressMPa
+    for k in range(n):
+        assert rows[k + 1][0] == grp.CaseIds[k] and rows[k + 1][1] == grp.CaseKinds[k], rows
+        assert abs(float(rows[k + 1][3]) - grp.CaseMaxVonMisesMPa[k] / sigma_c) < 1e-3, rows
+        assert rows[k + 1][4] == (grp.CaseFailed[k] or "—"), rows
+    failing = [k for k, f in enumerate(grp.CaseFailed) if f]
+    rest = [k for k, kind in enumerate(grp.CaseKinds) if kind == "rest"]
+    assert failing and rest and not grp.Printable, list(grp.LoadCases)
+    from PySide import QtGui
+
+    mw = FreeCADGui.getMainWindow()
+    docks = [d for d in mw.findChildren(QtGui.QDockWidget) if d.isVisible()
+             and d.findChild(QtGui.QTableWidget) is not None]
+    if docks:  # wide enough for every column
+        mw.resizeDocks(docks[:1], [760], QtCore.Qt.Horizontal)
+        FreeCADGui.updateGui()
+    mw.grab().save(os.path.join(OUT, "load_case_panel.png"))
+    _assert_not_uniform(os.path.join(OUT, "load_case_panel.png"))
+    mesh = objects.stress_mesh_of(grp)
+    markers = objects.case_markers_of(grp)
+    assert len(markers) == n
+
+    shown = {}
+    for k, name in ((failing[0], "analysis_failing_case.png"), (rest[0], "rest_case_floor.png")):
+        panel.select_case(k)
+        FreeCADGui.updateGui()
+        assert grp.ShownCase == k
+        lo, hi, sc = legend.shown(grp)
+        assert (lo, sc) == (0.0, sigma_c) and abs(hi - grp.CaseMaxVonMisesMPa[k]) < 1e-9 * hi
+        assert [m.ViewObject.Visibility for m in markers] == [i == k for i in range(n)]
+        _screenshot(name)
+        shown[k] = (_assert_not_uniform(os.path.join(OUT, name)), hi, list(mesh.VertexColors))
+    grip = markers[failing[0]].Shape
+    assert len(grip.Faces) == 2  # the two finger discs
+    assert all(abs(f.Area - np.pi * 8.0 ** 2) < 0.01 * np.pi * 64 for f in grip.Faces)
+    floor = markers[rest[0]].Shape
+    assert len(floor.Faces) == 1 and floor.Faces[0].Surface.__class__.__name__ == "Plane"
+    (img_a, hi_a, col_a), (img_b, hi_b, col_b) = shown[failing[0]], shown[rest[0]]
+    assert hi_a >= sigma_c > hi_b, (hi_a, sigma_c, hi_b)  # sigma_c inside the failing scale
+    assert col_a != col_b
+    diff = np.abs(img_a - img_b).max(axis=2)
+    assert (diff > 30).mean() > 0.01, (diff > 30).mean()
+    panel.reject()
+    FreeCADGui.updateGui()
+    grp.ViewObject.Visibility = False  # the legend goes with the analysis
+    assert legend.shown(grp) is None
+
+
+def test_show_loads_report_and_macro_lines():
+    """ShowLoads steps through the cases; Export report writes one HTML file; the Analyze
+    panel's recorded line, run in a fresh document, gives the same objects."""
+    _activate()
+    import tempfile
+
+    from stressrelief.freecad import commands
+
+    doc, fig, grp, call = _figure_analysis("SRGuiShowLoads")
+    FreeCADGui.Selection.clearSelection()
+    FreeCADGui.Selection.addSelection(grp)
+    FreeCADGui.updateGui()
+    assert FreeCADGui.Command.get("StressRelief_ShowLoads").isActive()
+    seen = []
+    for _ in range(len(grp.CaseIds) + 1):
+        FreeCADGui.runCommand("StressRelief_ShowLoads")
+        FreeCADGui.updateGui()
+        seen.append(grp.ShownCase)
+    assert seen == list(range(len(grp.CaseIds))) + [-1], seen
+    line = commands.ShowLoads().call_text(grp)
+    assert line.startswith("stressrelief.show_case(App.getDocument("), line
+    exec(line, {"App": FreeCAD, "stressrelief": stressrelief})
+    assert grp.ShownCase == 0
+    with tempfile.TemporaryDirectory() as tmp:
+        commands.Report.OUTPUT_PATH = os.path.join(tmp, "figure.html")
+        try:
+            FreeCADGui.runCommand("StressRelief_Report")
+        finally:
+            commands.Report.OUTPUT_PATH = None
+        with open(os.path.join(tmp, "figure.html"), encoding="utf-8") as fh:
+            html = fh.read()
+    assert html.count('src="data:image/png;base64,') == 1 + len(grp.CaseIds), _status()
+    for cid in grp.CaseIds:
+        assert f"<td>{cid}</td>" in html, cid
+    # the recorded line in a fresh document with the same model
+    fresh = _new_doc("SRGuiReplay")
+    _add_figure(fresh)
+    exec(call.replace(f"App.getDocument({doc.Name!r})", f"App.getDocument({fresh.Name!r})"),
+         {"App": FreeCAD, "stressrelief": stressrelief})
+    assert [o.Name for o in fresh.Objects] == [o.Name for o in doc.Objects], (
+        [o.Name for o in fresh.Objects], [o.Name for o in doc.Objects])
+    again = fresh.getObject(grp.Name)
+    assert list(again.CaseMaxVonMisesMPa) == list(grp.CaseMaxVonMisesMPa)
+
+
+def test_preferences_command_opens_the_page():
+    _activate()
+    from PySide import QtGui
+
+    seen = []
+
+    def close():
+        w = QtGui.QApplication.activeModalWidget()
+        seen.append(w.windowTitle() if w is not None else None)
+        if w is not None:
+            w.reject()
+
+    QtCore.QTimer.singleShot(1500, close)
+    FreeCADGui.runCommand("StressRelief_Preferences")
+    FreeCADGui.updateGui()
+    assert seen and seen[0] and "Preferences" in seen[0], seen
+
+
+#: GUI_TESTS=a,b: only the tests whose names contain a or b
+_ONLY = [w for w in os.environ.get("GUI_TESTS", "").split(",") if w]
+TESTS = [v for k, v in sorted(globals().items()) if k.startswith("test_") and callable(v)
+         and (not _ONLY or any(w in k for w in _ONLY))]
 
 
 def main():
+    # a crash in FreeCAD's C++ still names the Python line (FreeCAD's sys.stderr has no fd)
+    faulthandler.enable(file=sys.__stderr__)
     os.makedirs(OUT, exist_ok=True)
     print(f"GUI: testing {stressrelief.__file__}", flush=True)
     passed = failed = 0
