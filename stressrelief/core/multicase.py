@@ -263,7 +263,8 @@ class MultiCaseSolver:
                 and np.count_nonzero(free_everywhere) >= 6):
             self.planned_factorizations = self._planned_factorizations(fixed_masks)
             if self.planned_factorizations >= self.FETI_MIN_FACTORIZATIONS:
-                route = "feti"
+                return self._solve_feti(fixed_masks, rhs, budget_factorizations=(
+                    self.planned_factorizations - self.FETI_BUDGET_MARGIN))
         if route == "feti" and self.near_nullspace_fn is not None:
             return self._solve_feti(fixed_masks, rhs)
         out = np.zeros((self.n, len(fixed_masks)))
@@ -333,7 +334,12 @@ class MultiCaseSolver:
     #: measured on the 73k-dof cube (13 cases), 22.4 s CPU for FETI (29-49 iterations)
     #: against 68 s for the plan's 8 factorizations and 8.2 s for one case, i.e. FETI costs
     #: about 2.7 single cases, more than a plan of 2 factorizations and less than one of 3
-    FETI_MIN_FACTORIZATIONS = 3
+    FETI_MIN_FACTORIZATIONS = 4
+    #: when chosen by the planner, FETI's CG may take (planned − margin) times the pinned
+    #: factorization's measured time; cases not done by then get the Schur plan. On the demo
+    #: figure (48.8k dofs, thin neck, 9 cases, 3 planned factorizations) unbounded FETI cost
+    #: 9.3 single cases against 3.3 for the plan, so the choice must be bounded by a budget
+    FETI_BUDGET_MARGIN = 2
 
     def _planned_factorizations(self, fixed_masks):
         """How many factorizations the Schur planner would make (its greedy rule on the
@@ -350,7 +356,7 @@ class MultiCaseSolver:
             pending = sorted(pending, key=lambda g: int(g[0].sum()))
         return count
 
-    def _solve_feti(self, fixed_masks, rhs):
+    def _solve_feti(self, fixed_masks, rhs, budget_factorizations=None):
         from stressrelief.core import pinned_feti
 
         t0 = time.perf_counter()
@@ -358,7 +364,8 @@ class MultiCaseSolver:
         predicted = self._factor_time_estimate(n_free)
         modes = self.near_nullspace_fn(np.ones(self.n, dtype=bool))
         U, info = pinned_feti.solve(self.K, lambda A: factorize(A, self.backend), modes,
-                                    fixed_masks, np.column_stack(rhs))
+                                    fixed_masks, np.column_stack(rhs),
+                                    budget_factorizations=budget_factorizations)
         f = info["factor"]
         self.n_factorizations += 1
         self.timings_s["factorize"] += f.time_s

@@ -33,14 +33,18 @@ def pins(modes, allowed):
     return cand[piv[:6]]
 
 
-def solve(K, factorize, modes, fixed_masks, rhs, tol=1e-10, maxiter=1000):
+def solve(K, factorize, modes, fixed_masks, rhs, tol=1e-10, maxiter=1000,
+          budget_factorizations=None):
     """u (n, k) for the cases (bool (n,) fixed masks, (n, k) right-hand sides), and a dict
     with the iterations per case and the factorization.
 
     K: (n, n) CSR stiffness of the floating body (dofs fixed in every case may be singular:
     they are left out); factorize(K_sub) -> object with ``solve``; modes (n, 6) rigid modes.
-    Cases whose CG does not reach ``tol`` in ``maxiter`` iterations get None in ``info``.
+    Cases whose CG does not reach ``tol`` in ``maxiter`` iterations, or within
+    ``budget_factorizations`` times the measured factorization time (``f.time_s``) of CG, are
+    marked not converged in ``info``.
     """
+    import time
     masks = np.column_stack(fixed_masks)
     always = masks.all(axis=1)
     keep = np.flatnonzero(~always)                  # the floating problem's dofs
@@ -78,6 +82,9 @@ def solve(K, factorize, modes, fixed_masks, rhs, tol=1e-10, maxiter=1000):
         Y = kplus(X)
         return [Y[Rs[c], j] for j, c in enumerate(cols)]
 
+    t_cg = time.perf_counter()
+    budget_s = None if budget_factorizations is None else \
+        budget_factorizations * float(getattr(f, "time_s", 0.0))
     KB = kplus(B)
     lam = [Gs[c] @ scipy.linalg.cho_solve(GtG[c], Rm.T @ B[:, c]) for c in range(k)]
     Flam = flex(lam, range(k))
@@ -89,7 +96,7 @@ def solve(K, factorize, modes, fixed_masks, rhs, tol=1e-10, maxiter=1000):
     its = [0] * k
     act = [c for c in range(k) if np.linalg.norm(r[c]) > tol * r0[c] and len(Rs[c])]
     for _ in range(maxiter):
-        if not act:
+        if not act or (budget_s is not None and time.perf_counter() - t_cg > budget_s):
             break
         Fp = flex([pdir[c] for c in act], act)
         nxt = []

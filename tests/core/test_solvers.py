@@ -323,6 +323,26 @@ def test_pinned_feti_matches_separate_dirichlet_solves(divisions):
         assert abs(feti[k].von_mises_max - sol.von_mises_max) < 1e-6 * sol.von_mises_max
 
 
+def test_planner_feti_out_of_budget_falls_back_to_the_exact_plan(monkeypatch):
+    """With no CG budget (margin = planned factorizations) every case falls back to the Schur
+    plan, and the answers are that plan's."""
+    nodes, tets = structured.box_tet10((30.0, 10.0, 8.0), (12, 4, 4))
+    mat = fem.Material(E=3000.0, nu=0.35, density=1200.0)
+    lo, hi = nodes.min(axis=0), nodes.max(axis=0)
+    faces = [np.flatnonzero(np.abs(nodes[:, a] - v[a]) < 1e-9) for a in range(3) for v in (lo, hi)]
+    cases = [fem.LoadCase(f, (0.0, 0.0, -9.81), name=str(i)) for i, f in enumerate(faces)]
+    monkeypatch.setattr(solvers.MultiCaseSolver, "FETI_BUDGET_MARGIN", 100)
+    auto = fem.Model(nodes, tets, mat)
+    got = auto.solve_many(cases)
+    assert auto.last_solver_plan[0]["route"] == "pinned FETI"
+    assert len(auto.last_solver_plan) > 1  # the fallback's factorizations
+    plan = fem.Model(nodes, tets, mat)
+    plan.solver_route = "plan"
+    for a, b in zip(got, plan.solve_many(cases)):
+        assert np.linalg.norm(a.displacement - b.displacement) < 1e-10 * np.linalg.norm(
+            b.displacement)
+
+
 def test_planner_takes_feti_when_cases_fix_different_faces():
     """Rest-like cases that each fix a different whole face plan >= 3 factorizations, so the
     solver takes the pinned FETI route; it agrees with the exact Schur plan to 1e-8."""
