@@ -17,7 +17,7 @@ Möller-Trumbore over all faces.
 import numpy as np
 
 from .mesh_topology import bodies
-from .triangle_mesh import face_unit_normals, signed_volumes
+from .triangle_mesh import face_areas, face_unit_normals, signed_volumes
 
 
 def shells(faces, n_vertices=None):
@@ -134,7 +134,7 @@ def cavity_points(vertices, faces, n_tries=8):
     if len(cav) == 0:
         return np.zeros((0, 3))
     tri = vertices[faces]
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    area = face_areas(vertices, faces)
     normal = face_unit_normals(vertices, faces)
     # per cavity its n_tries largest faces: sort by (shell, -area), take the first of each
     order = np.lexsort((-area, label))

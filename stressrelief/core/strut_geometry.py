@@ -32,6 +32,7 @@ import manifold3d as m3d  # noqa: E402
 
 from stressrelief.core.errors import InputError  # noqa: E402
 from stressrelief.core.proximity import closest_points  # noqa: E402
+from stressrelief.core.triangle_mesh import face_unit_normals  # noqa: E402
 
 #: blend width k of the smooth maximum, in strut radii: the fillet's round is about k
 BLEND_RADII = 2.0
@@ -250,8 +251,7 @@ def concave_dihedral_deg(vertices, faces):
     """(E,) for each interior edge, how far (degrees) it folds inward (re-entrant corner; 0 for
     flat or convex edges), and (E,2) the edge's vertex indices."""
     v, f = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
-    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-300)
+    fn = face_unit_normals(v, f)
     half = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
     opposite = np.concatenate([f[:, 2], f[:, 0], f[:, 1]])
     face = np.tile(np.arange(len(f)), 3)

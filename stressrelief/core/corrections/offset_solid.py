@@ -49,6 +49,8 @@ _paths.add_site_packages()
 
 import manifold3d as m3d  # noqa: E402
 
+from stressrelief.core.triangle_mesh import face_unit_normals  # noqa: E402
+
 #: r_f / t_t (see module doc)
 FILLET_PER_THICKNESS = 0.5
 #: level-set triangle edge per t_t, and its bounds (mm)
@@ -318,8 +320,7 @@ def min_concave_radius_mm(vertices, faces, face_mask, scale_mm=0.0):
     ok = face_mask[f1] & face_mask[f2]
     f1, f2, h1, h2 = f1[ok], f2[ok], h1[ok], h2[ok]
     tri = v[f]
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    n = face_unit_normals(v, f)
     c = tri.mean(axis=1)
     # concave: the far corner of the second face lies on the outer side of the first's plane
     concave = np.einsum("ij,ij->i", n[f1], v[opp[h2]] - v[he[h1, 0]]) > 1e-9
