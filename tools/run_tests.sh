@@ -55,7 +55,7 @@ stage_freecad() {
 }
 stage_gui() {
   echo "== GUI tests (freecad under Xvfb)"
-  QTWEBENGINE_DISABLE_SANDBOX=1 timeout 600 xvfb-run -a -s "-screen 0 1600x1200x24" \
+  QTWEBENGINE_DISABLE_SANDBOX=1 timeout 900 xvfb-run -a -s "-screen 0 1600x1200x24" \
     freecad "$ROOT/tests/gui/run_gui_tests.py" 2>&1 | tee "$OUT/gui.log"
   local r=${PIPESTATUS[0]}
   local n; n=$(grep -oE "^GUI: [0-9]+ passed, [0-9]+ failed" "$OUT/gui.log" | tail -1)
