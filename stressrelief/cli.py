@@ -121,8 +121,8 @@ def build_parser():
     p.add_argument("-o", "--output", required=True, metavar="OUT",
                    help="corrected model: .stl, .obj, .3mf or .FCStd")
     p.add_argument("--methods", default="thicken", metavar="LIST",
-                   help="comma-separated correction kinds (default thicken; strut and hollow: "
-                        "not available yet)")
+                   help="comma-separated correction kinds (default thicken; strut: "
+                        "experimental; hollow: not available yet)")
     p.add_argument("--max-iterations", type=_positive_int, default=5, metavar="N",
                    help="correction iterations at most (default 5)")
     p.add_argument("--report", metavar="DIR",

@@ -31,6 +31,7 @@ _paths.add_site_packages()
 import manifold3d as m3d  # noqa: E402
 
 from stressrelief.core.errors import InputError  # noqa: E402
+from stressrelief.core.grid_sampler import trilinear_sampler  # noqa: E402
 from stressrelief.core.proximity import closest_points  # noqa: E402
 from stressrelief.core.triangle_mesh import face_unit_normals  # noqa: E402
 
@@ -172,27 +173,7 @@ def _fillet(vertices, faces, centre, p1, p2, radius, k, ball_r, h):
     g = np.minimum(g, f_tube + 2.0 * k)
     values = g.reshape(n, n, n)
     step = (2 * ball_r) / (n - 1)
-    x0, y0, z0 = (float(c) for c in lo)
-    flat = values.ravel().tolist()
-    nn = n * n
-    last = n - 1
-
-    def sdf(x, y, z):  # trilinear interpolation, pure Python: manifold3d calls it per point
-        fx, fy, fz = (x - x0) / step, (y - y0) / step, (z - z0) / step
-        i, j, m = min(max(int(fx), 0), last - 1), min(max(int(fy), 0), last - 1), \
-            min(max(int(fz), 0), last - 1)
-        tx, ty, tz = fx - i, fy - j, fz - m
-        b = i * nn + j * n + m
-        c000, c001, c010, c011 = flat[b], flat[b + 1], flat[b + n], flat[b + n + 1]
-        c100, c101, c110, c111 = flat[b + nn], flat[b + nn + 1], flat[b + nn + n], \
-            flat[b + nn + n + 1]
-        c00 = c000 + (c100 - c000) * tx
-        c01 = c001 + (c101 - c001) * tx
-        c10 = c010 + (c110 - c010) * tx
-        c11 = c011 + (c111 - c011) * tx
-        c0 = c00 + (c10 - c00) * ty
-        c1 = c01 + (c11 - c01) * ty
-        return c0 + (c1 - c0) * tz
+    sdf = trilinear_sampler(values, lo, step)  # the bounds below lie inside the grid
 
     bounds = [*(lo + 0.5 * step), *(lo + 2 * ball_r - 0.5 * step)]
     return m3d.Manifold.level_set(sdf, bounds, float(h))

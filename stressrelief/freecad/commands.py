@@ -134,8 +134,8 @@ class Correct(BaseCommand):
     TOOLTIP = QT_TRANSLATE_NOOP(
         "StressRelief_Correct",
         "Thicken the selected object until every load case is below the critical "
-        "stress (struts, hollowing: not available yet); adds <name>_corrected and its "
-        "analysis (Stava et al. 2012, section 4)")
+        "stress (struts: experimental; hollowing: not available yet); adds "
+        "<name>_corrected and its analysis (Stava et al. 2012, section 4)")
     PANEL = taskpanels.CorrectPanel
 
 

@@ -146,7 +146,8 @@ class CorrectPanel(AnalyzePanel):
 
         super().__init__(obj)
         self.methods = QtGui.QLineEdit(self.METHODS)
-        self.methods.setToolTip("comma-separated: thicken (strut, hollow: not available yet)")
+        self.methods.setToolTip(
+            "comma-separated: thicken, strut (experimental); hollow: not available yet")
         self.methods.setEnabled(not self.FIXED_METHODS)
         self.iterations = QtGui.QSpinBox()
         self.iterations.setRange(1, 50)

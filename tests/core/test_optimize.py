@@ -29,9 +29,9 @@ def _hausdorff(v0, f, v1, f1):
     return max(d1, d2)
 
 
-def _assert_valid_output(v0, f, res):
-    """Closed manifold (manifold3d), no self-intersections, valid, and within the summed
-    thickening amounts of the input (Hausdorff)."""
+def _assert_valid_output(v0, f, res, amount_mm=None):
+    """Closed manifold (manifold3d), no self-intersections, valid, and within ``amount_mm``
+    (default: the summed thickening amounts) of the input (Hausdorff)."""
     import manifold3d
 
     v1, f1 = res.surface.vertices, res.surface.faces
@@ -40,7 +40,8 @@ def _assert_valid_output(v0, f, res):
     assert m.status() == manifold3d.Error.NoError
     assert len(surface.self_intersections(v1, f1)) == 0
     surface.validate(v1, f1)
-    amount = sum(c["thickening_amount_mm"] for c in res.corrections)
+    amount = (sum(c["thickening_amount_mm"] for c in res.corrections) if amount_mm is None
+              else amount_mm)
     assert _hausdorff(v0, f, v1, f1) <= amount + 1e-6
 
 
@@ -69,45 +70,49 @@ def test_printable_block_comes_back_unchanged():
 
 
 @pytest.mark.slow
-def test_weak_figure_is_corrected_by_thickening_its_neck():
+def test_weak_figure_is_corrected_by_a_solid_thickening_of_its_neck():
+    """The built-in weak figure, corrected by the constructed route (issue 12): the neck is
+    rebuilt as a filleted offset solid joined by a boolean union, so its measured thickness
+    reaches t_t and nothing away from the neck changes."""
+    from scipy.spatial import cKDTree
+
     fig = examples.weak_figure(max_edge_mm=FIGURE_EDGE_MM)
     opts = analysis.AnalysisOptions(**OPTIONS)
-    res = optimize.correct(fig, opts, max_iterations=4)
+    res = optimize.correct(fig, opts, max_iterations=4,
+                           method_params={"thicken": {"route": "solid"}})
     assert not res.before.printable
     held_by_head = [c for c in res.before.cases if c.kind == "grip_gravity"
                     and c.load.source.p1[0] < -25 and c.load.source.p2[0] < -25]
     assert held_by_head and held_by_head[0].failed_criterion == "von_mises"
-    assert res.passed, res.message
-    sc = res.after.critical_stress_mpa
-    assert all(c.failed_criterion is None and c.max_von_mises_mpa <= sc for c in res.after.cases)
-    assert res.corrections and all(c["kind"] == "thicken" for c in res.corrections)
+    _assert_passed_by_thickening(res)
+    # the candidate is what it says: thickness measured on the new surface (shrinking ball at
+    # the component's medial points) within 5 % of its target
+    for c in res.corrections:
+        assert c["route"] == "solid" and c["reached_min_mm"] >= 0.95 * c["t_t_mm"], c
+    t_t = max(c["t_t_mm"] for c in res.corrections)
     v0, f = fig.vertices, fig.faces
-    v1, f1 = res.surface.vertices, res.surface.faces
-    # the surface round the neck may be refined (new points on the old faces, appended): the
-    # input's vertices keep their indices
-    n0 = len(v0)
-    assert len(v1) >= n0
-    new = np.zeros(len(v1), dtype=bool)
-    new[n0:] = True
-    # only the neck moved: vertices outside its box (with its two junctions, where the faces it
-    # meets are pushed aside in their plane up to r + 2.5·growth, about 4 mm) moved by exactly
-    # 0, and every new vertex lies in that box
-    lo, hi = examples.weak_figure_neck_region(margin_mm=4.5)
-    in_neck = np.all((v0 >= lo) & (v0 <= hi), axis=1)
-    moved = np.linalg.norm(v1[:n0] - v0, axis=1)
-    assert np.all(moved[~in_neck] == 0.0)
-    assert np.all((v1[new] >= lo) & (v1[new] <= hi))
-    # faces away from the neck are the input's own
-    far = ~in_neck[f].any(axis=1)
-    keep = {tuple(sorted(x)) for x in f[far]}
-    assert keep <= {tuple(sorted(x)) for x in f1}
-    # the neck is thicker: its vertices are farther from its axis (y = 0, z = zc)
-    zc = 0.5 * (lo[2] + hi[2])
-    r0 = np.hypot(v0[in_neck, 1], v0[in_neck, 2] - zc)
-    r1 = np.hypot(v1[:n0][in_neck, 1], v1[:n0][in_neck, 2] - zc)
+    v1 = res.surface.vertices
+    # only the neck changed: every input vertex farther than 2·t_t from the neck's box is in the
+    # output at exactly its place, and every new vertex lies within 2·t_t of the neck
+    lo, hi = examples.weak_figure_neck_region(margin_mm=2.0 * t_t)
+    in_neck0 = np.all((v0 >= lo) & (v0 <= hi), axis=1)
+    d_kept, _ = cKDTree(v1).query(v0[~in_neck0])
+    assert np.all(d_kept == 0.0)
+    d_new, _ = cKDTree(v0).query(v1)
+    new = d_new > 0.0
+    assert new.any() and np.all((v1[new] >= lo) & (v1[new] <= hi))
+    # the neck is thicker: the solid's medial radius reached t_t/2 (measured above); its mean
+    # distance from the axis (y = 0, z = zc) grew too
+    lo_n, hi_n = examples.weak_figure_neck_region(margin_mm=0.0)
+    zc = 0.5 * (lo_n[2] + hi_n[2])
+    mid = lambda v: v[(v[:, 0] > lo_n[0] + 5) & (v[:, 0] < hi_n[0] - 5)  # noqa: E731
+                      & (np.abs(v[:, 1]) < 3 * t_t) & (np.abs(v[:, 2] - zc) < 3 * t_t)]
+    r0 = np.hypot(mid(v0)[:, 1], mid(v0)[:, 2] - zc)
+    r1 = np.hypot(mid(v1)[:, 1], mid(v1)[:, 2] - zc)
     assert r1.mean() > 1.1 * r0.mean()
-    # still a closed manifold without self-intersections, within the thickening amount
-    _assert_valid_output(v0, f, res)
+    # still a closed manifold without self-intersections, within t_t of the input (radial growth
+    # (t_t - t_m)/2 plus a fillet of radius t_t/2 sitting at most 0.42 r_f off a right-angle corner)
+    _assert_valid_output(v0, f, res, amount_mm=t_t)
     # Table 1 row, consistent with the analyses
     row = res.table_row()
     assert row["corrections"].endswith("t")

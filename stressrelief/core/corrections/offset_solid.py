@@ -38,7 +38,6 @@ The level set is evaluated on a regular grid (vectorised: k-nearest-face exact d
 ``Manifold.level_set`` samples it.
 """
 
-import math
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -49,6 +48,7 @@ _paths.add_site_packages()
 
 import manifold3d as m3d  # noqa: E402
 
+from stressrelief.core.grid_sampler import trilinear_sampler  # noqa: E402
 from stressrelief.core.triangle_mesh import face_unit_normals  # noqa: E402
 
 #: r_f / t_t (see module doc)
@@ -143,38 +143,6 @@ def grid_signed_distance(vertices, faces, points, distance_faces=None, seed=0):
     return np.where(inside, -d, d)
 
 
-def _grid_sampler(values, origin, spacing):
-    """f(x, y, z) -> value, trilinear on the grid ``values`` (nx, ny, nz) (manifold3d calls it
-    once per lattice point; pure Python arithmetic, no NumPy scalars, for speed)."""
-    nx, ny, nz = values.shape
-    flat = values.ravel().tolist()
-    ox, oy, oz = (float(o) for o in origin)
-    inv = 1.0 / float(spacing)
-    syz, sz = ny * nz, nz
-    outside = float(np.max(values))
-
-    def f(x, y, z):
-        gx, gy, gz = (x - ox) * inv, (y - oy) * inv, (z - oz) * inv
-        i, j, k = math.floor(gx), math.floor(gy), math.floor(gz)
-        if i < 0 or j < 0 or k < 0 or i >= nx - 1 or j >= ny - 1 or k >= nz - 1:
-            return -outside
-        tx, ty, tz = gx - i, gy - j, gz - k
-        b = i * syz + j * sz + k
-        c000, c001 = flat[b], flat[b + 1]
-        c010, c011 = flat[b + sz], flat[b + sz + 1]
-        c100, c101 = flat[b + syz], flat[b + syz + 1]
-        c110, c111 = flat[b + syz + sz], flat[b + syz + sz + 1]
-        c00 = c000 + (c001 - c000) * tz
-        c01 = c010 + (c011 - c010) * tz
-        c10 = c100 + (c101 - c100) * tz
-        c11 = c110 + (c111 - c110) * tz
-        c0 = c00 + (c01 - c00) * ty
-        c1 = c10 + (c11 - c10) * ty
-        return -(c0 + (c1 - c0) * tx)  # manifold3d: positive inside
-
-    return f
-
-
 def _to_manifold(vertices, faces):
     # 64-bit positions: the input's vertices away from the new solid are kept exactly
     mesh = m3d.Mesh64(vert_properties=np.array(vertices, dtype=np.float64, order="C"),
@@ -234,7 +202,8 @@ def offset_union(vertices, faces, cores, t_t, fillet_mm=None, edge_mm=None, seed
             blend = round_union(d_in + eps, d_core[near] - 0.5 * tt - sagitta, rf)
             val[near] = np.maximum(blend, d_core[near] - reach)
         info["grid_points"] += int(near.sum())
-        sampler = _grid_sampler(val.reshape(n), lo, g)
+        # manifold3d: positive inside, so the negated signed distance; off the grid: outside
+        sampler = trilinear_sampler(-val.reshape(n), lo, g, outside=-float(np.max(val)))
         bounds = [*(lo + g).tolist(), *(lo + g * (n - 2)).tolist()]
         solid = m3d.Manifold.level_set(sampler, bounds, h, 0.0)
         if simplify_rel:
