@@ -188,8 +188,10 @@ def test_implausible_size_warns_and_names_scale():
 
 def test_analyze_and_the_loops_re_evaluation_are_one_pipeline():
     """analysis.solve_load_cases is the only pipeline: analyze and optimize.evaluate_cases (the
-    correction loop's re-evaluation of a candidate) give bit-equal cases for the same surface and
-    load sources, and a subset of the cases, in another order, is the same cases again."""
+    correction loop's re-evaluation of a candidate) give the same cases for the same surface and
+    load sources, and a subset of the cases, in another order, is the same cases again. Same to
+    1e-9, not bit-equal: the solver's planner may take its pinned-FETI route (exact to a CG
+    tolerance of 1e-10) in one run and factorizations in another, as its budget is timed."""
     from stressrelief.core import optimize
 
     block = examples.solid_block((40.0, 20.0, 10.0))
@@ -200,12 +202,16 @@ def test_analyze_and_the_loops_re_evaluation_are_one_pipeline():
     assert len(ev.tetmesh.tets) == len(res.tetmesh.tets)
     for a, b in zip(res.cases, ev.cases):
         assert (a.id, a.kind, a.fixed_nodes) == (b.id, b.kind, b.fixed_nodes)
-        assert a.max_von_mises_mpa == b.max_von_mises_mpa and a.force_n == b.force_n
-    np.testing.assert_array_equal(ev.surface_von_mises_mpa, res.surface_von_mises_mpa)
+        assert a.force_n == b.force_n
+        assert b.max_von_mises_mpa == pytest.approx(a.max_von_mises_mpa, rel=1e-9)
+    np.testing.assert_allclose(ev.surface_von_mises_mpa, res.surface_von_mises_mpa, rtol=1e-9,
+                               atol=1e-9 * float(res.surface_von_mises_mpa.max()))
     assert ev.mass_g == res.mass_g
     few = [res.cases[3], res.cases[0]]
     sub = optimize.evaluate_cases(block, opts, few)
     assert [c.id for c in sub.cases] == [few[0].id, few[1].id]
+    # components that vanish by symmetry differ by the CG tolerance of the reaction
     for a, b in zip(few, sub.cases):
         assert b.max_von_mises_mpa == pytest.approx(a.max_von_mises_mpa, rel=1e-9)
-        np.testing.assert_allclose(b.reaction_n, a.reaction_n, rtol=1e-9, atol=1e-12)
+        scale = float(np.abs(a.reaction_n).max())
+        np.testing.assert_allclose(b.reaction_n, a.reaction_n, rtol=1e-9, atol=1e-9 * scale)
