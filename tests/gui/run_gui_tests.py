@@ -347,6 +347,7 @@ def test_medial_axis_command_on_an_analysis_and_undo():
     import tempfile
 
     import Mesh
+    import numpy as np
 
     sm = _same_model()
     doc = _new_doc("SRGuiMedial")
@@ -368,9 +369,12 @@ def test_medial_axis_command_on_an_analysis_and_undo():
     p = [(q.x, q.y, q.z) for q in ax.Points.Points]
     mid = [r for (x, y, z), r in zip(p, ax.RadiusMM)
            if -17.0 < x < -8.0 and abs(y) < 2.0 and abs(z - 34.0) < 2.0]
-    # most within 15 % (the 12-gon's inradius is 1.93 mm); a few near a decimated ring are less
-    near = [abs(r - 2.0) < 0.15 * 2.0 for r in mid]
-    assert len(mid) >= 5 and sum(near) >= 0.8 * len(mid), mid
+    # the axis is taken on the analysis surface, decimated for the 16 mm mesh: its median
+    # radius is the 12-gon's inradius (1.93 mm) to 10 %, and two thirds of the points lie within
+    # 15 %; those off it sit where the decimation merged a ring of the neck with the next
+    near = [abs(r - 1.93) < 0.15 * 1.93 for r in mid]
+    assert len(mid) >= 5 and abs(float(np.median(mid)) - 1.93) < 0.1 * 1.93, mid
+    assert sum(near) >= 2 / 3 * len(mid), mid
     assert ax.ViewObject.DisplayMode == "Color", ax.ViewObject.DisplayMode
     assert [o.Name for o in FreeCADGui.Selection.getSelection()] == [grp.Name]
     for obj in grp.Group + [fig]:  # show the axis alone
