@@ -322,7 +322,9 @@ def _add_batch_parser(sub):
     _add_analysis_options(p)
     p.add_argument("--mesh-size", type=_positive_float, metavar="MM",
                    help="target tet edge length in mm (default: automatic budget)")
-    p.add_argument("--repair", action="store_true", help="rebuild bad surfaces with fTetWild")
+    p.add_argument("--repair", action="store_true",
+                   help="mend bad surfaces as analyze --repair does: MeshFix first, fTetWild as "
+                        "the last resort")
     p.add_argument("--methods", default="thicken", metavar="LIST",
                    help="--correct: comma-separated correction kinds (default thicken)")
     p.add_argument("--max-iterations", type=_positive_int, default=5, metavar="N",
