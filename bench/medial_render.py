@@ -26,7 +26,7 @@ import numpy as np  # noqa: E402
 import trimesh  # noqa: E402
 from scipy.spatial import Voronoi  # noqa: E402
 
-from stressrelief.core import medial, render  # noqa: E402
+from stressrelief.core import medial, medial_poles, render  # noqa: E402
 
 MODELS = os.path.normpath(os.path.join(ROOT, "..", "shared", "models"))
 
@@ -71,7 +71,7 @@ def bench_model(name):
     mesh = trimesh.Trimesh(v, f, process=False)
     ax_in, t_in = timed(medial.medial_axis, v, f)
     ax_out, t_out = timed(medial.medial_axis, v, f, interior=False)
-    pts = medial._surface_samples(v, f, 20000, 0)[0]
+    pts = medial_poles.surface_samples(v, f, 20000, 0)[0]
     _, t_vor = timed(Voronoi, pts)
     print(
         f"{name}: {len(f)} tris, {len(pts)} samples | medial interior {t_in:.1f} s "
