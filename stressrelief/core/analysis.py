@@ -503,22 +503,69 @@ def _tetmesh_of(surf, options, progress=None):
 #: same mesh, and K and its fill-reducing node order depend on nothing else
 _MODELS = []
 _MODELS_KEPT = 2
+#: the correction loop sets this (:func:`keeping_factors`): the pinned base factor of a model's
+#: spring cases is kept for the next solve on the same model, which offers it to its spring
+#: cases (``spring_cases.SpringCases.reusable_base``); at most one is kept in all
+_KEEP_FACTORS = [False]
+
+
+def release_kept_factors(but=None):
+    """Free the pinned base factors kept in the models of :data:`_MODELS` (all but ``but``)."""
+    for _, _, _, model in _MODELS:  # at most _MODELS_KEPT entries
+        solver = model._factors_cache
+        if model is not but and solver is not None:
+            solver.release_kept_base()
+
+
+class keeping_factors:
+    """``with keeping_factors():`` the analyses inside keep their last pinned base factor for
+    another solve on the same tet mesh (:func:`_model_of`); all are freed on exit."""
+
+    def __enter__(self):
+        self._was = _KEEP_FACTORS[0]
+        _KEEP_FACTORS[0] = True
+        return self
+
+    def __exit__(self, *exc):
+        _KEEP_FACTORS[0] = self._was
+        if not self._was:
+            release_kept_factors()
+        return False
 
 
 def _model_of(tm, material, backend):
     """An assembled ``fem.Model`` of the tet mesh ``tm`` (the last ones are kept, by identity),
-    with a fresh multi-case solver: only K, the node volumes and the node order are reused,
-    so its solutions are those of a new Model."""
+    with a fresh multi-case solver: K, the node volumes and the node order are reused, and
+    (within :class:`keeping_factors`) the pinned base factor of its last spring cases, which
+    spring cases not pinned at its pins solve on instead of factoring six pins of their own:
+    the same solution to the balanced CG's tolerance (``SpringCases.SPRING_TOL``). Otherwise
+    its solutions are those of a new Model."""
     from stressrelief.core import fem
 
+    keep = _KEEP_FACTORS[0]
     for k, (t, mat, be, model) in enumerate(_MODELS):  # at most _MODELS_KEPT entries
         if t is tm and mat == material and be == backend:
             _MODELS.append(_MODELS.pop(k))
+            release_kept_factors(but=model)
+            old = model._factors_cache
             model._factors_cache = None
             model.timings_s = {"assembly": 0.0}  # K reused
+            if keep:
+                solver = model._solver()
+                solver.keep_base = True
+                if old is not None:
+                    solver.reusable_base, old.kept_base = old.kept_base, None
+            elif old is not None:
+                old.release_kept_base()
             return model
+    release_kept_factors()  # a new mesh: no kept factor serves it
     model = fem.Model(tm.nodes, tm.tets, material, backend=backend)
+    if keep:
+        model._solver().keep_base = True
     _MODELS.append((tm, material, backend, model))
+    for _, _, _, dropped in _MODELS[:max(0, len(_MODELS) - _MODELS_KEPT)]:
+        if dropped._factors_cache is not None:
+            dropped._factors_cache.release_kept_base()
     del _MODELS[:max(0, len(_MODELS) - _MODELS_KEPT)]  # _MODELS_KEPT = 0: no reuse (bench peer)
     return model
 

@@ -32,9 +32,11 @@
 
 Evaluation cost: one tet mesh + ``eval_cases`` solves per candidate, plus one full analysis per
 iteration (whose tet mesh and assembled K are the evaluation's); a lone candidate costs its
-full analysis only. ``CorrectionResult.timings_s`` and each iteration's ``timings_s`` give the
-wall and CPU seconds per stage (:class:`StageClock`). Thickening proposes ``2^k − 1``
-combinations of k ≤ ``max_components`` components.
+full analysis only, or, when a judged case's load source does not come back in it, also the
+judged cases solved on that analysis' pinned base factor (no factorization:
+``analysis.keeping_factors``). ``CorrectionResult.timings_s`` and each iteration's
+``timings_s`` give the wall and CPU seconds per stage (:class:`StageClock`). Thickening
+proposes ``2^k − 1`` combinations of k ≤ ``max_components`` components.
 """
 
 import time
@@ -413,6 +415,18 @@ def correct(surface, options=None, methods=("thicken",), max_iterations=5,
     surface is scaled first and the corrected surface is returned in scaled mm.
     Returns a :class:`CorrectionResult`.
     """
+    from stressrelief.core import analysis
+
+    # a lone candidate whose judged grip is not among its full analysis' is evaluated on the
+    # same mesh: on the pinned base factor of that analysis instead of a factorization of its
+    # own (plane and human at 250 mm: 15-17 s of 1-thread CPU each)
+    with analysis.keeping_factors():
+        return _correct(surface, options, methods, max_iterations, max_added_volume_frac,
+                        progress, method_params, eval_cases, analyze, lone_by_full_analysis)
+
+
+def _correct(surface, options, methods, max_iterations, max_added_volume_frac, progress,
+             method_params, eval_cases, analyze, lone_by_full_analysis):
     import dataclasses
 
     from stressrelief.core import analysis

@@ -25,6 +25,32 @@ class SpringCases:
                 m[np.asarray(s[0])] = False
         return rigid, np.logical_and.reduce(rigid)
 
+    #: keep the pinned base's factor after the solve (``kept_base``: (mask, free dofs, factor))
+    #: for another solve on the same K: the correction loop evaluates a lone candidate's judged
+    #: cases on the mesh (and K) of its full analysis (``analysis._model_of``)
+    keep_base = False
+    kept_base = None
+    #: a kept base offered to this solver (``kept_base`` of a solver of the same K); spring
+    #: cases that do not hold its pins use it instead of six pins of their own (the same
+    #: solution to the CG tolerance, :data:`SPRING_TOL`: the pins only fix K's rigid modes)
+    reusable_base = None
+
+    def release_kept_base(self):
+        """Free the kept or offered factor (its memory: the size of a factorization)."""
+        for kept in (self.kept_base, self.reusable_base):
+            if kept is not None and hasattr(kept[2], "close"):
+                kept[2].close()
+        self.kept_base = self.reusable_base = None
+
+    @staticmethod
+    def _base_serves(mask, always, modes, spring_dofs):
+        """Can the pinned base ``mask`` carry these spring cases: it holds every dof they all
+        hold, six more that remove every rigid motion, and none of their spring dofs."""
+        held = mask & ~always
+        return bool(np.array_equal(mask & always, always) and np.count_nonzero(held) == 6
+                    and not (held & spring_dofs).any()
+                    and np.linalg.matrix_rank(modes[held]) == 6)
+
     #: CG iterations after which a spring case is solved by the exact block elimination
     SPRING_MAX_ITERATIONS = 200
     #: relative residual the balanced CG of the spring cases reaches
@@ -69,8 +95,12 @@ class SpringCases:
                     and np.linalg.matrix_rank(modes[held]) == 6):
                 base = m
                 break
+        spring_dofs = np.logical_or.reduce([fixed_masks[i] for i in sp_idx]) & ~always
+        kept = self.reusable_base
+        if base is None and kept is not None and self._base_serves(kept[0], always, modes,
+                                                                   spring_dofs):
+            base = kept[0]  # a base of this K already factored: no factorization
         if base is None:
-            spring_dofs = np.logical_or.reduce([fixed_masks[i] for i in sp_idx]) & ~always
             allowed = ~always & ~spring_dofs
             if np.count_nonzero(allowed) < 6:
                 allowed = ~always
@@ -79,7 +109,13 @@ class SpringCases:
         base_idx = [i for i in other if np.array_equal(fixed_masks[i], base)]
         out = np.zeros((self.n, k))
         t0 = time.perf_counter()
-        free, f = self._factor(base)
+        reused = kept is not None and np.array_equal(kept[0], base)
+        if reused:
+            free, f = kept[1], kept[2]
+        else:
+            self.release_kept_base()  # before the new factorization: one factor in memory
+            free, f = self._factor(base)
+        self.reusable_base = None
         self._note_rate(f)
         if base_idx:
             out[np.ix_(free, base_idx)] = f.solve(rhs[free][:, base_idx])
@@ -112,10 +148,13 @@ class SpringCases:
                          len(base_idx) + len(sp_idx), f, n_free, iterations=its,
                          expected_iterations=None, cg_predicted_cost=cg_cost,
                          cg_predicted_s=cg_cost / self._rate(), cg_s=cg_s,
-                         cg_cpu_s=time.process_time() - c1, residual=info["residual"])
-        if hasattr(f, "close"):
+                         cg_cpu_s=time.process_time() - c1, residual=info["residual"],
+                         reused_factor=reused)
+        if self.keep_base:
+            self.kept_base = (base, free, f)
+        elif hasattr(f, "close"):
             f.close()
-        self.timings_s["solve"] += time.perf_counter() - t0 - f.time_s
+        self.timings_s["solve"] += time.perf_counter() - t0 - (0.0 if reused else f.time_s)
         bad = []
         for j, i in enumerate(sp_idx):
             if info["converged"][j]:

@@ -421,3 +421,34 @@ def test_a_lone_candidate_is_judged_by_its_full_analysis():
         case = dataclasses.replace(judged[1], load=dataclasses.replace(judged[1].load,
                                                                        source=moved))
         assert (optimize.evaluation_within(res, [case], 0.4) is not None) is found
+
+
+def test_an_evaluation_on_a_full_analysis_mesh_solves_on_its_pinned_factor():
+    """Within the loop (analysis.keeping_factors) a grip case evaluated on the tet mesh of a
+    full analysis is solved on that analysis' pinned base factor: no factorization of its own,
+    and the stresses of a fresh Model to the balanced CG's tolerance. The full analysis itself
+    is bit-identical to one outside the loop, and nothing stays kept after it."""
+    block = examples.solid_block()
+    opts = analysis.AnalysisOptions(orientations=1, grips=1, mesh_size_mm=15.0)
+    analysis._MODELS.clear()
+    res = analysis.analyze(block, opts)
+    judged = [c for c in res.cases if c.kind != "rest"]
+    analysis._MODELS.clear()
+    ref = optimize.evaluate_cases(block, opts, judged)  # six pins of its own, factored
+    assert not any(e.get("reused_factor") for e in ref.analysis.model.last_solver_plan)
+    assert ref.analysis.model._factors_cache.kept_base is None
+    analysis._MODELS.clear()
+    with analysis.keeping_factors():
+        full = analysis.analyze(block, opts)
+        ev = optimize.evaluate_cases(block, opts, judged)
+        solver = ev.analysis.model._factors_cache
+        assert ev.tetmesh is full.tetmesh and solver.n_factorizations == 0
+        assert [e["reused_factor"] for e in ev.analysis.model.last_solver_plan] == [True]
+    assert solver.kept_base is None and solver.reusable_base is None
+    for a, b in zip(full.cases, res.cases):
+        np.testing.assert_array_equal(a.solution.von_mises_qp, b.solution.von_mises_qp)
+    for a, b in zip(ev.cases, ref.cases):
+        assert a.id == b.id
+        scale = np.abs(b.solution.von_mises_qp).max()
+        assert np.abs(a.solution.von_mises_qp - b.solution.von_mises_qp).max() < 1e-8 * scale
+        assert a.max_von_mises_mpa == pytest.approx(b.max_von_mises_mpa, rel=1e-8)
