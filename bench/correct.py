@@ -13,14 +13,15 @@ joined by union; ``displace``: the surface moved by the tube map and
 and not timed.
 
 Per figure and route it prints: wall and CPU seconds of the correction (proposals, candidate
-evaluations, re-analyses; CPU of this process, so TetGen runs the loop puts in a child process
-are not in it), applied corrections, passed, material added (g, PLA), σmax before/after, and
+evaluations, re-analyses; CPU of this process and of the TetGen child processes it waited
+for), applied corrections, passed, material added (g, PLA), σmax before/after, and
 for the applied thickenings the smallest t_t, the smallest thickness measured on the candidate
 and the smallest concave radius along the joint against the fillet radius; then per route the
 family line: the median and the worst time (wall, CPU) and material added, and the first
 route's time over displace's per figure (the peer is the displacement route, measured in the
-same run on the same figure). ``--seeds`` picks the seeds to try instead of 0, 1, 2, ...
-Progress goes to stderr, the table to stdout.
+same run on the same figure). ``--seeds`` picks the seeds to try instead of 0, 1, 2, ...;
+``--family`` takes ``weak_figures.FAMILY_SEEDS`` (the family test's twelve members; each is
+still analysed and must fail through its limb). Progress goes to stderr, the table to stdout.
 
 ``--table1 weak,plane,human`` (issue 13): the paper's Table 1 corrections of the README
 instead - the demo's weak figure (its options: PLA, 1 rest orientation, 2 grips, 10 mm tets,
@@ -71,6 +72,13 @@ STAGES = [
     ("  grips", ["reanalyse.grips"], None),
     ("  FEM", ["reanalyse.fem"], None),
 ]
+
+
+def _cpu_s():
+    """CPU seconds of this process and of its waited-for children (the TetGen runs the loop
+    puts in a child process)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
 
 
 def table1_surface(name):
@@ -147,6 +155,8 @@ def main(argv=None):
     ap.add_argument("--routes", default="auto,displace")
     ap.add_argument("--max-seed", type=int, default=40)
     ap.add_argument("--seeds", default=None, help="comma-separated seeds to try, in order")
+    ap.add_argument("--family", action="store_true",
+                    help="the family test's seeds (weak_figures.FAMILY_SEEDS)")
     ap.add_argument("--json", default=None)
     ap.add_argument("--table1", default=None, metavar="weak,plane,human",
                     help="the README's Table 1 corrections, by the loop and its peer")
@@ -157,23 +167,26 @@ def main(argv=None):
     opts = analysis.AnalysisOptions(**weak_figures.FAMILY_ANALYSIS)
     rows = []
     seeds = ([int(x) for x in args.seeds.split(",") if x.strip()] if args.seeds
-             else range(args.max_seed))
+             else weak_figures.FAMILY_SEEDS if args.family else range(args.max_seed))
     for seed in seeds:  # until --figures figures failing through their limb
         if len({r["seed"] for r in rows}) >= args.figures:
             break
         fig = weak_figures.weak_figure(seed)
         before = analysis.analyze(fig.surface, opts)
         if not weak_figures.failing_limb_cases(fig, before):
+            if args.family:
+                raise SystemExit(f"seed {seed} of FAMILY_SEEDS no longer fails through its limb "
+                                 f"(σmax {before.max_von_mises_mpa:.2f} MPa)")
             print(f"seed {seed}: does not fail through its limb, skipped", file=sys.stderr)
             continue
         for route in routes:  # the same figure, each route
-            t0, c0 = time.perf_counter(), time.process_time()
+            t0, c0 = time.perf_counter(), _cpu_s()
             res = optimize.correct(
                 fig.surface, opts, max_iterations=4,
                 method_params={"thicken": {"route": route}},
                 analyze=lambda s, o, b=before, s0=fig.surface:
                 b if s is s0 else analysis.analyze(s, o))
-            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            wall, cpu = time.perf_counter() - t0, _cpu_s() - c0
             row = res.table_row()
             applied = res.corrections
 

@@ -68,6 +68,13 @@ def _surface(solid, max_edge_mm):
 #: the loads a family member must fail under (``stressrelief.core.analysis.AnalysisOptions``):
 #: the correction tests' coarse ones, one rest orientation, four pinch grips, 10 mm tets
 FAMILY_ANALYSIS = dict(orientations=1, grips=4, mesh_size_mm=10.0)
+#: the family of issue 12: the first 12 seeds (of 0, 1, 2, ...) whose figure fails through its limb
+#: under FAMILY_ANALYSIS (:func:`failing_limb_cases`), found by that analysis on main after
+#: f723fa4 (``bench/correct.py`` without ``--seeds`` searches again). Left out: 4, 5, 7, 11 and
+#: 12 (no load case fails at the limb: σmax 0.15, 4.96, 0.23, 0.21, 0.39 MPa against σc 9.9)
+#: and 13 (its input's tet mesh is refused: one inverted tet). Whoever uses the list analyses
+#: each seed and checks that it is still a member
+FAMILY_SEEDS = (0, 1, 2, 3, 6, 8, 9, 10, 14, 15, 16, 17)
 
 
 def failing_limb_cases(fig, result):

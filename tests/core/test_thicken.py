@@ -6,7 +6,6 @@ neck (radius 2 mm, 20 mm long) with a small bump on the neck — and its analyti
 on the z axis with the local radius), so every expected number is known in closed form.
 """
 
-import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -483,117 +482,6 @@ def test_offset_union_thickens_a_sheet_from_its_medial_surface():
     assert t.min() >= 0.99 * t_t and np.median(t) < 1.1 * t_t
 
 
-FAMILY_SIZE = 12
-
-
-def check_family_correction(fig, res):
-    """Issue 12's checks on one corrected figure; returns the Table 1 row with the measured
-    limb thickness and the largest move."""
-    from scipy.spatial import cKDTree
-
-    from stressrelief.core import intersections
-    from stressrelief.core.corrections import offset_solid
-
-    assert res.passed, f"{fig.describe()}: {res.message}"
-    assert all(c.failed_criterion is None for c in res.after.cases)
-    v0 = fig.surface.vertices
-    v, f = res.surface.vertices, res.surface.faces
-    # one watertight, self-intersection-free solid
-    e = np.sort(np.column_stack([f.ravel(), np.roll(f, -1, axis=1).ravel()]), axis=1)
-    assert np.all(np.unique(e, axis=0, return_counts=True)[1] == 2)
-    assert len(intersections.self_intersections(v, f)) == 0
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    a = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(len(v),) * 2)
-    assert connected_components(a, directed=False)[0] == 1
-    applied = res.corrections
-    assert applied and all(c["kind"] == "thicken" for c in applied)
-    # every applied candidate lowered the overstress of the case it targeted, and what it
-    # measured is within 5 % of its t_t (a candidate short of it is dropped, never applied)
-    for c in applied:
-        assert c["overstress_after"] < c["overstress_before"]
-        assert c["reached_min_mm"] >= 0.95 * c["t_t_mm"]
-    for it in res.iterations:
-        for c in it["candidates"]:
-            assert "reached_min_mm" not in c or c["reached_min_mm"] >= 0.95 * c["t_t_mm"] \
-                or str(c.get("skipped", "")).startswith("dropped")
-    # the limb measured on the output (largest ball centred on its axis, away from the head's
-    # and body's junctions) is at least 0.95 of the smallest t_t applied to it
-    t_t = min(c["t_t_mm"] for c in applied)
-    axis = fig.limb_axis_mm
-    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(axis, axis=0), axis=1))]
-    inner = axis[(arc > 0.1 * arc[-1]) & (arc < 0.9 * arc[-1])]
-    limb_t = offset_solid.reached_thickness_mm(v, f, inner)
-    assert limb_t.min() >= 0.95 * t_t, fig.describe()
-    # no vertex moved farther than 2·t_t from the limb: every output vertex that is not an input
-    # vertex lies within 2·t_max of the limb's axis, and every input vertex farther than that
-    # is kept exactly
-    t_max = max(c["t_t_mm"] for c in applied)
-    limb = cKDTree(np.vstack([tube for tube in [axis]]))
-    new = cKDTree(v0).query(v)[0] > 0
-    moved_far = limb.query(v[new])[0]
-    assert np.all(moved_far <= 2.0 * t_max + 0.5 * fig.limb_thickness_mm * fig.limb_aspect)
-    far = limb.query(v0)[0] > 2.0 * t_max + 0.5 * fig.limb_thickness_mm * fig.limb_aspect
-    assert np.all(cKDTree(v).query(v0[far])[0] == 0.0)
-    row = res.table_row()
-    row.update(limb_min_thickness_mm=float(limb_t.min()), t_t_mm=t_t,
-               farthest_new_vertex_mm=float(moved_far.max()) if len(moved_far) else 0.0)
-    return row
-
-
-@pytest.mark.slow
-@pytest.mark.skipif(not os.environ.get("STRESSRELIEF_FAMILY_TEST"),
-                    reason="12 corrections, minutes each: run with STRESSRELIEF_FAMILY_TEST=1")
-def test_thickening_corrects_twelve_generated_weak_figures():
-    """Issue 12: over the first 12 seeds of the generator whose figure fails through its limb
-    (``weak_figures.failing_limb_cases`` under ``weak_figures.FAMILY_ANALYSIS``),
-    ``optimize.correct(methods=("thicken",))`` with the default route corrects every one (see
-    check_family_correction). Prints the Table 1 columns per seed, and the seeds left out with
-    the reason (a figure the loads do not break through its limb is not a member)."""
-    from stressrelief.core import analysis, optimize, weak_figures
-    from stressrelief.core.errors import InputError
-
-    opts = analysis.AnalysisOptions(**weak_figures.FAMILY_ANALYSIS)
-    rows, left_out, failed = [], [], []
-    for seed in range(40):  # until FAMILY_SIZE figures failing through their limb are found
-        if len(rows) == FAMILY_SIZE:
-            break
-        fig = weak_figures.weak_figure(seed)
-        try:
-            before = analysis.analyze(fig.surface, opts)
-        except InputError as err:
-            left_out.append((seed, f"input not analysable: {err}"))
-            continue
-        if not weak_figures.failing_limb_cases(fig, before):
-            left_out.append((seed, f"σmax {before.max_von_mises_mpa:.2f} MPa: the loads do not "
-                             "break it through its limb"))
-            continue
-        res = optimize.correct(fig.surface, opts, max_iterations=4,
-                               analyze=lambda s, o, b=before, s0=fig.surface:
-                               b if s is s0 else analysis.analyze(s, o))
-        try:
-            row = check_family_correction(fig, res)
-        except AssertionError as err:
-            # printed at once, so a run stopped early still says which check failed
-            failed.append((seed, str(err).splitlines()[0] if str(err) else repr(err)))
-            print(f"seed {seed:2d} FAILED a family check: {failed[-1][1]}", flush=True)
-            row = res.table_row()
-            row.update(limb_min_thickness_mm=float("nan"), t_t_mm=float("nan"))
-        joint = [c.get("joint_min_concave_radius_mm") for c in res.corrections]
-        joint = [j for j in joint if j is not None]
-        rows.append(seed)
-        print(f"seed {seed:2d} {row['corrections'] or '-':>4} σmax "
-              f"{row['max_stress_before_mpa']:.1f}→{row['max_stress_after_mpa']:.1f} MPa "
-              f"material {row['material_before_g']:.1f}→{row['material_after_g']:.1f} g "
-              f"limb {row['limb_min_thickness_mm']:.2f} mm (t_t {row['t_t_mm']:.2f}) joint "
-              f"{min(joint) if joint else float('nan'):.2f} mm  {fig.describe()}", flush=True)
-    for seed, why in left_out:
-        print(f"seed {seed:2d} left out: {why}")
-    assert not failed, failed
-    assert len(rows) == FAMILY_SIZE
-
-
 def test_both_routes_report_the_thickness_they_reach_and_the_solid_one_reaches_t_t():
     """The dumbbell's 4 mm neck to t_t = 6.6 mm (σm/σc = 3.375·1.1³... via eq. 11): the solid
     route's candidate measures ≥ 0.95·t_t on its own surface and says so; the displacement
@@ -661,7 +549,7 @@ def test_solid_thickening_of_generated_limbs_reaches_t_t_and_meshes():
     solid; the limb measured on it (largest ball centred on its own axis, 10-90 % of its length)
     is ≥ 0.95·t_t; every input vertex farther than 2·t_t from the limb is kept exactly; TetGen
     meshes it at the correction tests' 10 mm. The full loop on 12 figures is
-    ``test_thickening_corrects_twelve_generated_weak_figures`` (STRESSRELIEF_FAMILY_TEST=1)."""
+    ``test_family_*.py`` (``family_check``)."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
