@@ -18,7 +18,7 @@ L-bracket of ``bench/fem_vs_ccx.py``, bunny, dragon and human from ``../shared/m
 to 100 mm, and the demo's two examples (the ball-on-neck figure of ``tools/demo.py`` built with
 manifold3d, and ``examples.weak_figure`` with the demo's options).
 
-    /usr/bin/python3 bench/analysis.py [--shapes cube,bracket,...] [--no-ccx]
+    /usr/bin/python3 bench/analysis.py [--shapes cube,bracket,...] [--no-ccx] [--ccx-threads N]
                                        [--finger-support default|soft|rigid|both]
 """
 
@@ -94,7 +94,7 @@ def _peak_rss_mb():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def worker(name, with_ccx, finger_support=None):
+def worker(name, with_ccx, finger_support=None, ccx_threads=2):
     """One shape: analysis, one case, ccx; returns a dict (printed as JSON by the child).
     ``finger_support``: "soft" or "rigid" (None: the default of ``AnalysisOptions``)."""
     from stressrelief.core import analysis, calculix, fem
@@ -151,7 +151,8 @@ def worker(name, with_ccx, finger_support=None):
         ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         with tempfile.TemporaryDirectory() as work:
             sol = calculix.solve(work, tm.nodes, tm.tets, material, fixed,
-                                 gravity=tuple(spec.gravity), timeout_s=7200.0, threads=2)
+                                 gravity=tuple(spec.gravity), timeout_s=7200.0,
+                                 threads=ccx_threads)
         ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         ref = one.displacement
         out.update(ccx_cpu_s=(ru1.ru_utime + ru1.ru_stime) - (ru0.ru_utime + ru0.ru_stime),
@@ -168,11 +169,14 @@ def main(argv=None):
     ap.add_argument("--finger-support", default="default", choices=("default", "soft", "rigid",
                                                                      "both"),
                     help="fingers of the grip cases; both: soft (with ccx), then rigid")
+    ap.add_argument("--ccx-threads", type=int, default=2,
+                    help="ccx threads (1 where the run holds one CPU slot of a shared machine)")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
         fs = None if args.finger_support == "default" else args.finger_support
-        print("RESULT " + json.dumps(worker(args.worker, not args.no_ccx, fs)), flush=True)
+        print("RESULT " + json.dumps(worker(args.worker, not args.no_ccx, fs,
+                                                   args.ccx_threads)), flush=True)
         return 0
     load = os.getloadavg()[0]
     print(f"bench/analysis.py: load average {load:.1f} on {os.cpu_count()} cores at start "
@@ -182,7 +186,7 @@ def main(argv=None):
         ccx = None
         for k, fs in enumerate(runs):
             cmd = [sys.executable, os.path.abspath(__file__), "--worker", name,
-                   "--finger-support", fs]
+                   "--finger-support", fs, "--ccx-threads", str(args.ccx_threads)]
             if args.no_ccx or k:
                 cmd.append("--no-ccx")
             p = subprocess.run(cmd, capture_output=True, text=True, check=False)
