@@ -79,6 +79,17 @@ def boundary_tri6(tets10):
     return faces[order[~dup]]
 
 
+def boundary_dofs(tets4):
+    """Quadratic dofs on the boundary of a linear tet mesh: 3 x (its corner nodes + its edge
+    midpoints). No tet10 mesh with this boundary has fewer dofs."""
+    tets4 = np.asarray(tets4, dtype=np.int64)
+    faces = np.sort(tets4[:, [[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]]].reshape(-1, 3), axis=1)
+    uniq, count = np.unique(faces, axis=0, return_counts=True)
+    tri = uniq[count == 1]
+    edges = np.unique(np.sort(tri[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2), axis=1), axis=0)
+    return 3 * (len(np.unique(tri)) + len(edges))
+
+
 # --------------------------------------------------------------------------- quadrature, shape
 #: the 4-point Gauss points of :func:`tet10.tet_rule` as ξ = (L1, L2, L3)
 GAUSS4 = tet_rule("tet4")[0][:, 1:]
@@ -712,6 +723,13 @@ def tetrahedralize(surface, mesh_size_mm=None, backend="tetgen", progress=None, 
         sizes.append(mesh_size_mm)
         counts.append(dofs)
         over = dofs > DOFS_BUDGET[1]
+        if (over and not keep_surface and "Y" not in sw
+                and boundary_dofs(tets4) > DOFS_BUDGET[1]):
+            # the boundary M made is over the budget on its own: the volume bound leaves the
+            # points M put on the surface, so a coarser size cannot bring the count in (the
+            # dragon: its probe at 2x the size, 9 s of TetGen, gave the same count); Y, as below
+            keep_surface, sizes, counts, mesh_size_mm = True, [], [], first
+            continue
         if over and len(sizes) == 1:
             h = min(2.0 * mesh_size_mm, cap)  # probe how the count follows the size
         else:

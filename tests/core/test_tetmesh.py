@@ -172,6 +172,14 @@ def test_quadratic_dofs_counts_the_tet10_nodes(sphere_mesh):
     assert tetmesh.quadratic_dofs(tm.tets[:, :4]) == 3 * len(tm.nodes)
 
 
+def test_boundary_dofs_count_the_tet10_boundary_nodes(sphere_mesh, box_mesh):
+    # the sizing's floor for a variant that adds points on the surface: no mesh with this
+    # boundary has fewer quadratic dofs than its boundary's corners and edge midpoints
+    for _, tm in (sphere_mesh, box_mesh):
+        assert tetmesh.boundary_dofs(tm.tets[:, :4]) == 3 * len(np.unique(tm.boundary))
+        assert tetmesh.boundary_dofs(tm.tets[:, :4]) < tetmesh.quadratic_dofs(tm.tets[:, :4])
+
+
 def _needle_sphere():
     """Icosphere with one edge split 1e-4 of its length from an end: two needle triangles."""
     ico = trimesh.creation.icosphere(2, radius=20.0)
