@@ -10,6 +10,16 @@ the factor) and :mod:`node_blocks` (METIS ordering with the GIL released).
 import ctypes
 import importlib
 import os
+import threading
+
+#: held by every CHOLMOD analysis that may run METIS. METIS draws from one process-wide random
+#: state (GKlib's, reseeded at the start of each ordering), so two orderings running at once,
+#: the FEM's background node ordering (:func:`node_blocks.start_node_order`) and a case's dof
+#: ordering in the main thread, perturb each other: the order, hence the factor's round-off,
+#: hence every stress, then changed from one run of the same analysis to the next (1 run in 10
+#: on a loaded machine; a judged stress can move by more than round-off, its reading nodes
+#: being picked by comparisons). Reentrant: an ordering may be asked for inside another's.
+METIS_LOCK = threading.RLock()
 
 
 def import_cholmod():

@@ -13,7 +13,7 @@ import scipy.linalg.lapack
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from stressrelief.core.cholmod_binding import CholmodC, cholmod_c, import_cholmod
+from stressrelief.core.cholmod_binding import METIS_LOCK, CholmodC, cholmod_c, import_cholmod
 from stressrelief.core.errors import InputError
 
 BACKENDS = ("cholmod", "pyamg", "cg", "scipy")
@@ -156,8 +156,9 @@ class CholmodFactor(Factor):
             self._factor_c(lib, A, int(trailing))
             return
         try:
-            self._f = cholmod.cholesky(A, ordering_method="natural" if self.order is not None
-                                       else "default")
+            with METIS_LOCK:  # the default ordering may try METIS, which is not thread-safe
+                self._f = cholmod.cholesky(A, ordering_method="natural" if self.order
+                                           is not None else "default")
         except cholmod.CholmodNotPositiveDefiniteError as err:
             raise self._not_pd() from err
 

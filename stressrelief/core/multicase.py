@@ -6,7 +6,7 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
-from stressrelief.core.cholmod_binding import cholmod_c, import_cholmod
+from stressrelief.core.cholmod_binding import METIS_LOCK, cholmod_c, import_cholmod
 from stressrelief.core.factorization import (
     default_backend,
     dense_flop_rate,
@@ -127,12 +127,14 @@ class MultiCaseSolver(SpringCases, FetiRoute, SchurPlan):
             free_n = np.flatnonzero(~fixed[::3])
             A = lower_permuted(self._nodes_graph, free_n)
             A.setdiag(A.shape[0])  # any SPD values: only the pattern matters to the ordering
-            p = free_n[cm.analyze(A, ordering_method="metis").P()]
+            with METIS_LOCK:  # METIS is not thread-safe (the node ordering may run)
+                p = free_n[cm.analyze(A, ordering_method="metis").P()]
             p = np.concatenate([p[~last[3 * p]], p[last[3 * p]]])
             return (3 * p[:, None] + np.arange(3)).ravel()
         free = np.flatnonzero(~fixed)
         A = lower_permuted(self.K, free)
-        p = free[cm.analyze(A, ordering_method="metis").P()]
+        with METIS_LOCK:
+            p = free[cm.analyze(A, ordering_method="metis").P()]
         return np.concatenate([p[~last[p]], p[last[p]]])
 
     def _factor(self, fixed, last=None):

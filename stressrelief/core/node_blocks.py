@@ -8,7 +8,7 @@ import ctypes
 import numpy as np
 import scipy.sparse as sp
 
-from stressrelief.core.cholmod_binding import CholmodC, cholmod_c, import_cholmod
+from stressrelief.core.cholmod_binding import METIS_LOCK, CholmodC, cholmod_c, import_cholmod
 
 
 def _index_dtype(n_nodes):
@@ -135,8 +135,14 @@ def node_order(graph, stats=None):
     this in a background thread while it computes the element matrices (0.9 s at 70k nodes).
     The order of the whole graph restricted to a case's free nodes costs ~4 % more flops in the
     factorization than ordering each case's free nodes anew (174 vs 167 Gflop, 210k dofs), and
-    is computed once for every load case.
+    is computed once for every load case. Holds ``cholmod_binding.METIS_LOCK`` (METIS is not
+    thread-safe).
     """
+    with METIS_LOCK:
+        return _node_order(graph, stats)
+
+
+def _node_order(graph, stats):
     n = graph.shape[0]
     A = sp.tril(graph, format="csc")
     A.sort_indices()

@@ -230,3 +230,31 @@ def test_analyze_and_the_loops_re_evaluation_are_one_pipeline():
         assert b.max_von_mises_mpa == pytest.approx(a.max_von_mises_mpa, rel=1e-9)
         scale = float(np.abs(a.reaction_n).max())
         np.testing.assert_allclose(b.reaction_n, a.reaction_n, rtol=1e-9, atol=1e-9 * scale)
+
+
+@pytest.mark.parametrize("fingers", ["soft", "rigid"])
+def test_the_same_analysis_twice_gives_the_same_stresses(fingers):
+    """A repeat is exact: the same analysis run again (its tet mesh and K from the pipeline's
+    caches) and once more from nothing (caches emptied: a new mesh, K, node ordering and
+    factorization) gives bit-identical raw and judged stresses, von Mises and layer, per case.
+    An L (sharp re-entrant edge) under the hot-spot judgement, so its readings are taken too.
+    (Concurrent METIS orderings once changed the round-off of a repeat:
+    test_solvers.test_node_orderings_running_at_once_are_the_orderings_alone.)"""
+    m3d = examples.m3d
+    part = examples._surface(m3d.Manifold.cube((40.0, 20.0, 6.0))
+                             + m3d.Manifold.cube((6.0, 20.0, 30.0)), max_edge_mm=None)
+    opts = analysis.AnalysisOptions(orientations=2, grips=3, mesh_size_mm=4.0,
+                                    stress_judgement="hot_spot", finger_support=fingers)
+
+    def stresses():
+        res = analysis.analyze(part, opts)
+        assert any(c.judgement.method == "hot_spot" for c in res.cases)
+        return [(c.id, c.raw_max_von_mises_mpa, c.max_von_mises_mpa, c.raw_layer_tension_mpa,
+                 c.max_layer_tension_mpa) for c in res.cases]
+
+    first = stresses()
+    assert len(first) == 8
+    assert stresses() == first
+    analysis._TETMESHES.clear()
+    analysis._MODELS.clear()
+    assert stresses() == first

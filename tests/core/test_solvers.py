@@ -544,3 +544,29 @@ def test_balanced_cg_refines_on_the_true_residual_when_the_recurrence_drifts(blo
                           shape=(n, len(dofs)))
         ref = factorize((K + E @ sp.csr_matrix(Ks) @ E.T).tocsc(), "cholmod").solve(rhs[:, j])
         assert np.linalg.norm(U[:, j] - ref) <= 1e-6 * np.linalg.norm(ref), c.name
+
+
+
+def test_node_orderings_running_at_once_are_the_orderings_alone():
+    """METIS is not thread-safe (one process-wide random state): the FEM's background node
+    ordering (``node_blocks.start_node_order``) and a case's dof ordering in the main thread
+    (``MultiCaseSolver._order`` of a fixed set that is not whole nodes, as the floor's six
+    pins), running at the same time, gave other orders, so the same analysis repeated gave
+    another round-off in every stress (1 run in 10 on a loaded machine). Without
+    ``cholmod_binding.METIS_LOCK`` this fails at the first overlapping pair (measured twice);
+    with it, each order is the one computed alone."""
+    from stressrelief.core import node_blocks
+
+    nodes, tets = structured.box_tet10((30.0, 10.0, 8.0), (24, 8, 6))
+    model = fem.Model(nodes, tets, fem.Material(E=3000.0, nu=0.35, density=1200.0))
+    G = model.blocks.graph()
+    pins = np.zeros(3 * len(nodes), dtype=bool)
+    pins[[0, 1, 2, 4, 5, 3 * len(nodes) - 1]] = True  # six dofs, not whole nodes
+    solver = model._solver()
+    alone = node_blocks.node_order(G)
+    dof_alone = solver._order(pins)
+    for _ in range(10):
+        future = node_blocks.start_node_order(G)
+        dof = solver._order(pins)
+        assert np.array_equal(future.result(), alone)
+        assert np.array_equal(dof, dof_alone)
