@@ -16,7 +16,8 @@ slab of ``tests/core/test_supports.py`` (7 / 10 / 14 mm), the demo's weak figure
 generated weak figures (``weak_figures.weak_figure``, seeds 0-2) under
 ``weak_figures.FAMILY_ANALYSIS`` at 10 mm, x0.7 and x1.4 (``gen``) and at the meshing default
 size (``tetmesh.default_mesh_size``), x0.7 and x1.4 (``gend``), and the shared plane and human at
-250 mm in ABS at the default size, x0.7 and x1.4.
+250 mm in ABS at the default size, x0.7 and x1.4 (issue 14's two scanned members: their six
+solves cost 190 CPU-s and 4.1 GB, so they are this bench's, not a test's; docs/verdicts.md).
 
     /usr/bin/python3 bench/verdict_families.py solve [--members rods,feet,demo,gen,gend,plane,human]
     /usr/bin/python3 bench/verdict_families.py judge [--members ...]
