@@ -534,6 +534,9 @@ def _correct(surface, options, methods, max_iterations, max_added_volume_frac, p
                 continue
             finally:
                 clock.add("evaluate", ev_timings)
+                # the kept factor served this candidate's evaluation only: freed before the
+                # loop builds anything else on top of it
+                analysis.release_kept_factors()
             cand.info["judged_by"] = "evaluation" if ev_timings else "full analysis"
             cand.evaluation = ev
             cand.stress_after_mpa = float(ev.max_von_mises_mpa)
