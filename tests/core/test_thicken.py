@@ -636,3 +636,54 @@ def test_a_displacement_short_of_t_t_is_rebuilt_as_a_solid_or_dropped():
     assert isinstance(short, thicken.Thickening)
     assert short.info["reached_min_mm"] < 0.95 * t_t
     assert short.info["dropped"].startswith("rod: measured")
+
+
+def test_component_analysis_never_starts_from_a_sliver():
+    """A 2 mm rod between a floor and a head carries a knife-edge fin (2 mm out from the axis,
+    0.12 mm at its root, a 3.4° wedge), as a scan's sliver or a sharp edge does: the fin's medial
+    balls are 0.02–0.06 mm across, and a stress location on the fin maps to one of them. With
+    the printer's floor (PLA's card: 1.2 mm, the thinnest pin FDM prints) the component starts
+    from the rod's own axis instead (t_m within 10 % of 2 mm), and t_t follows from it."""
+    from stressrelief import _paths
+
+    _paths.add_site_packages()
+    import manifold3d as m3d
+
+    from stressrelief.core import materials, medial
+    from stressrelief.core.refine import split_long_edges
+    from stressrelief.core.surface import Surface
+
+    floor = m3d.Manifold.cube((30.0, 20.0, 6.0)).translate((-15.0, -10.0, 0.0))
+    rod = m3d.Manifold.cylinder(22.0, 1.0, 1.0, 16).translate((0.0, 0.0, 4.0))
+    head = m3d.Manifold.cube((12.0, 14.0, 5.0)).translate((-6.0, -7.0, 24.0))
+    wedge = m3d.CrossSection([[(0.5, -0.06), (2.5, 0.0), (0.5, 0.06)]])
+    fin = m3d.Manifold.extrude(wedge, 10.0).translate((0.0, 0.0, 10.0))
+    mesh = (floor + rod + head + fin).to_mesh64()
+    v, f = split_long_edges(np.asarray(mesh.vert_properties)[:, :3],
+                            np.asarray(mesh.tri_verts, dtype=np.int64), 0.5)
+    ax = medial.medial_axis(v, f, interior=True, seed=0)
+    thick = 2.0 * np.asarray(ax.radius)
+    floor_mm = materials.get("PLA").min_feature_mm
+    assert floor_mm == 1.2
+    pl = thicken.ThickenCorrection()
+    sigma_c = 9.9
+    sigma_m = sigma_c * (1.6 / thicken.C_T) ** 3          # eq. 11: t_t = 1.6·t_m
+    for x in (1.2, 1.6, 2.0):  # stress locations on the fin, root to near its tip
+        loc = v[np.argmin(np.linalg.norm(v - [x, 0.0, 15.0], axis=1))]
+        # the sliver is there: without the floor the seed is a fin ball far below it
+        raw = thicken.seed_medial_point(ax, v, loc)
+        assert thick[raw] < 0.1
+        # with it, the rod: its axis point, its thickness, and t_t = 1.6·t_m from it
+        comps = pl.components(Surface(v, f), ax, [(loc, sigma_m, "fin")], sigma_c,
+                              min_thickness_mm=floor_mm)
+        assert len(comps) == 1
+        c = comps[0]
+        assert c["t_m"] >= floor_mm and c["t_m"] == pytest.approx(2.0, rel=0.1), (x, c["t_m"])
+        assert np.linalg.norm(ax.points[c["seed"], :2]) < 0.2
+        assert c["t_t"] == pytest.approx(1.6 * c["t_m"])
+    # a location whose every nearby ball is below the floor (the fin's tip, 1.5 mm off the
+    # rod's surface) starts no component at all
+    tip = v[np.argmin(np.linalg.norm(v - [2.5, 0.0, 15.0], axis=1))]
+    assert thicken.seed_medial_point(ax, v, tip, floor_mm) == -1
+    assert pl.components(Surface(v, f), ax, [(tip, sigma_m, "tip")], sigma_c,
+                         min_thickness_mm=floor_mm) == []

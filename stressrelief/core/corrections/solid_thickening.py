@@ -6,8 +6,8 @@ core (a tube's smoothed medial curve extended into the parts it joins, or a shee
 points, :func:`component_core`) offset to t_t/2 and round-blended into the part by a level set,
 joined by manifold3d's union (:func:`offset_solid.offset_union`). The thickness the new surface
 reaches is then *measured* at the component's medial points; a component more than
-``REACHED_TOLERANCE`` short is rebuilt once for the measured miss and, if still short, its
-candidate is dropped with the reason (:func:`build_solid_thickening`). :func:`solid_candidates`
+``REACHED_TOLERANCE`` short is rebuilt once, thicker by the measured miss, and, if still short,
+its candidate is dropped with the reason (:func:`build_solid_thickening`). :func:`solid_candidates`
 makes one :class:`SolidThickening` per non-empty subset of the proposed components (eq. 12).
 """
 
@@ -83,8 +83,8 @@ def build_solid_thickening(vertices, faces, axis, comps, seed=0):
     Returns ``(vertices, faces, parts, info)``; each part records ``t_t``, the measured
     ``reached_min_mm`` (:func:`offset_solid.reached_thickness_mm` at the component's medial
     points), the fillet radius and the smallest concave curvature radius along its joint. A
-    part that misses t_t by more than ``REACHED_TOLERANCE`` is rebuilt once with t_t scaled
-    by the miss; ``info["dropped"]`` gives the reason when it still misses.
+    part that misses t_t by more than ``REACHED_TOLERANCE`` is rebuilt once, thicker by the
+    measured miss; ``info["dropped"]`` gives the reason when it still misses.
     """
     from stressrelief.core.proximity import closest_points
 
@@ -109,8 +109,11 @@ def build_solid_thickening(vertices, faces, axis, comps, seed=0):
             info_first = [float(r) for r in reached]
         if not short or attempt == 1:
             break
-        for i in short:  # build thicker by the measured miss
-            build[i] = build[i] * targets[i] / max(reached[i], 1e-6)
+        for i in short:
+            # build thicker by the measured miss, so at most t_t more: a miss is the facets'
+            # and the core's shortfall (a few % of t_t); scaled by t_t/reached instead, a build
+            # that reaches ~0 (a degenerate component) grows without bound, and its grid with it
+            build[i] = build[i] + targets[i] - max(reached[i], 0.0)
     info["repaired"] = bool(attempt == 1)
     info["reached_first_build_mm"] = ", ".join(f"{r:.3f}" for r in info_first)
     if short:

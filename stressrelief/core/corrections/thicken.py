@@ -137,14 +137,29 @@ def component_volume_mm3(vertices, faces, medial_points, region):
 
 # ---------------------------------------------------------------- component analysis
 
-def seed_medial_point(axis, vertices, location_mm):
+def seed_medial_point(axis, vertices, location_mm, min_thickness_mm=0.0):
     """Interior medial point for a stress location: the one of the nearest surface vertex, else
-    the nearest medial point in space."""
-    v = int(cKDTree(vertices).query(np.asarray(location_mm, dtype=np.float64))[1])
+    the nearest medial point in space; -1 when it is degenerate and nothing replaces it.
+
+    Degenerate: thinner (2·radius) than ``min_thickness_mm``, the printer's thinnest pin (the
+    material card's ``min_feature_mm``). Such a ball is not a member of the printed part but a
+    crease or sliver of its surface (the scanned human at 250 mm: a ball of radius 0.005 mm), and
+    eq. 11 from it would thicken a 0.01 mm "component". The seed is then the thinnest ball of
+    at least that thickness whose sphere passes within ``min_thickness_mm`` of the location
+    (the member the crease lies on, as printed); -1 when there is none (a member thinner than
+    the printer makes, for which eq. 11 has no thickness to start from).
+    """
+    loc = np.asarray(location_mm, dtype=np.float64)
+    v = int(cKDTree(vertices).query(loc)[1])
     m = int(axis.surface_nearest[v])
     if m < 0:
-        m = int(cKDTree(axis.points).query(np.asarray(location_mm, dtype=np.float64))[1])
-    return m
+        m = int(cKDTree(axis.points).query(loc)[1])
+    thick = 2.0 * np.asarray(axis.radius, dtype=np.float64)
+    if thick[m] >= min_thickness_mm:
+        return m
+    gap = np.abs(np.linalg.norm(np.asarray(axis.points) - loc, axis=1) - 0.5 * thick)
+    ok = np.flatnonzero((thick >= min_thickness_mm) & (gap <= min_thickness_mm))
+    return int(ok[np.argmin(thick[ok])]) if len(ok) else -1
 
 
 def thin_component(axis, seed, t_t, stop_at_junctions=True):
@@ -369,6 +384,13 @@ class Thickening(Candidate):
 
 # ---------------------------------------------------------------- plug-in
 
+def min_seed_thickness_mm(state):
+    """Floor (mm) of a component's seed thickness: the material card's ``min_feature_mm`` (the
+    thinnest pin the process prints, 1.2 mm FDM), 0 when the analysis has no material."""
+    material = getattr(state.analysis, "material", None)
+    return float(getattr(material, "min_feature_mm", 0.0) or 0.0)
+
+
 class ThickenCorrection(Correction):
     """Local thickening as a correction kind (paper §4.2).
 
@@ -407,16 +429,18 @@ class ThickenCorrection(Correction):
         self.min_region_vertices = int(min_region_vertices)
 
     # -- component analysis
-    def components(self, surface, axis, seeds, sigma_c):
+    def components(self, surface, axis, seeds, sigma_c, min_thickness_mm=0.0):
         """Thin components for ``seeds`` [(location_mm, σm MPa, label)], non-overlapping, worst
-        first. Each: dict(seed, t_m, t_d, t_t, sigma_m, medial (P,) bool, region (V,) bool)."""
+        first. Each: dict(seed, t_m, t_d, t_t, sigma_m, medial (P,) bool, region (V,) bool).
+        No component starts from a medial point thinner than ``min_thickness_mm`` (mm, see
+        :func:`seed_medial_point`); a seed with none is left out."""
         out = []
         covered = np.zeros(len(axis.points), dtype=bool)
         for loc, sigma_m, label in seeds:  # loop over a handful of seeds
             if len(out) >= self.max_components:
                 break
-            m0 = seed_medial_point(axis, surface.vertices, loc)
-            if covered[m0]:
+            m0 = seed_medial_point(axis, surface.vertices, loc, min_thickness_mm)
+            if m0 < 0 or covered[m0]:
                 continue
             t_m = 2.0 * float(axis.radius[m0])
             t_d, t_t = target_thickness(t_m, sigma_m, sigma_c, self.c_t)
@@ -453,7 +477,7 @@ class ThickenCorrection(Correction):
         surface = state.surface
         axis = state.medial(interior=True)
         comps = self.components(surface, axis, self.seeds(state, axis),
-                                state.critical_stress_mpa)
+                                state.critical_stress_mpa, min_seed_thickness_mm(state))
         route = self.route
         if route == "auto":
             tubes = [component_spine(axis, c["medial"], c["t_t"]) is not None for c in comps]
