@@ -112,8 +112,9 @@ class Judgement:
         return out
 
 
-def sharp_concave_edges(nodes, boundary, turn_deg=SHARP_EDGE_DEG):
-    """Sharp re-entrant edges of the boundary: (E,2) node ids and (E,) turn angles (degrees).
+def sharp_concave_edges(nodes, boundary, turn_deg=SHARP_EDGE_DEG, with_faces=False):
+    """Sharp re-entrant edges of the boundary: (E,2) node ids and (E,) turn angles (degrees),
+    and with ``with_faces`` the (E,2) boundary faces on either side.
 
     ``boundary``: tri6 (or tri3) faces, outward. An edge is concave when the opposite corner of
     one face lies outside the other face's plane; it is sharp when the normals turn by more
@@ -128,6 +129,8 @@ def sharp_concave_edges(nodes, boundary, turn_deg=SHARP_EDGE_DEG):
     turn = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", n[f1], n[f2]), -1.0, 1.0)))
     outward = np.einsum("ij,ij->i", nodes[o2] - nodes[key[:, 0]], n[f1])
     keep = (turn > turn_deg) & (outward > 0)
+    if with_faces:
+        return key[keep], turn[keep], np.column_stack([f1[keep], f2[keep]])
     return key[keep], turn[keep]
 
 
@@ -191,12 +194,14 @@ class BoundaryGeometry:
         self.creased = creased[corners][near]
         self._tri = tri
         self._rays = None
-        edges, turn = sharp_concave_edges(self.nodes, self.boundary)
+        edges, turn, faces = sharp_concave_edges(self.nodes, self.boundary, with_faces=True)
         self.edge_nodes = edges
         self.edge_turn_deg = turn
+        self.edge_faces = faces  # (E,2) the boundary face on either side of each edge
         # points along the sharp edges, h/4 apart, so distances to the edge are to the line
         a, b = self.nodes[edges[:, 0]], self.nodes[edges[:, 1]]
         s = np.linspace(0.0, 1.0, 5)
+        self.points_per_edge = len(s)
         self.edge_points = (a[:, None, :] * (1 - s)[None, :, None]
                             + b[:, None, :] * s[None, :, None]).reshape(-1, 3)
         self.edge_point_turn = np.repeat(turn, len(s))
@@ -205,16 +210,36 @@ class BoundaryGeometry:
     def ray_thickness(self, i):
         """Distance (mm) from boundary node ``ids[i]`` to the opposite wall along its inward
         normal (inf when the ray leaves nothing behind)."""
+        return self._wall_across(self.nodes[self.ids[i]], self.normals[i])
+
+    def _wall_across(self, p, n):
+        """Distance (mm) from the surface point ``p`` to the next wall along -``n``."""
         if self._rays is None:
             import trimesh
 
             self._rays = trimesh.Trimesh(self.nodes, self._tri, process=False).ray
-        p = self.nodes[self.ids[i]]
-        n = self.normals[i] / max(np.linalg.norm(self.normals[i]), 1e-300)
+        n = n / max(np.linalg.norm(n), 1e-300)
         loc, _, _ = self._rays.intersects_location([p - 1e-6 * self.h_mm * n], [-n])
         dist = np.linalg.norm(loc - p, axis=1) if len(loc) else np.zeros(0)
         dist = dist[dist > 1e-3 * self.h_mm]
         return float(dist.min()) if dist.size else np.inf
+
+    def edge_member_thickness(self, k):
+        """The thinner of the two members that meet at sharp edge ``k`` (mm): the wall across
+        each of its two faces, straight in from the face's centroid along its normal.
+
+        A sharp concave edge is where two members meet (a stem and a ball, a rod and its wall,
+        the legs of an L), one face on each. Their nodes one to three elements off the line
+        may all lie on the thicker member when the thinner one's surface has no nodes there
+        (a stem whose faces run its whole length), and the face itself still says which member
+        it bounds."""
+        from stressrelief.core.triangle_mesh import face_unit_normals
+
+        f = self.edge_faces[k]
+        tri = self._tri[f]
+        n = face_unit_normals(self.nodes, tri)
+        c = self.nodes[tri].mean(axis=1)
+        return min(self._wall_across(c[j], n[j]) for j in range(2))
 
     def section_thickness(self, i):
         """The thickness (mm) of the member whose surface holds boundary node ``ids[i]``.
@@ -308,6 +333,8 @@ def judge(geometry, solution, field_fn, clamped=()):
         cand = np.nonzero(around)[0]
         cand = cand[np.argsort(-sigma[cand])[:20]] if cand.size else [c]
         tt = min(g.section_thickness(i) for i in cand)
+        if near[c] < len(g.edge_points):  # a sharp edge: its two faces name the two members
+            tt = min(tt, g.edge_member_thickness(near[c] // g.points_per_edge))
         reading = None
         for _ in range(3):
             # read from this stretch of the singular line only, on the member of thickness tt

@@ -166,3 +166,35 @@ def test_section_thickness_does_not_collapse_on_a_square_bars_edges():
                for i in np.nonzero(edge)[0][:8])
     face = (pos[:, 0] < -11.9) & (np.abs(pos[:, 1]) < 10) & (np.abs(pos[:, 2]) < 10)
     assert g.section_thickness(np.nonzero(face)[0][0]) == pytest.approx(12.0, rel=0.10)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_sharp_edge_is_read_on_its_thinner_member_even_without_its_nodes(seed):
+    """A stem meeting a ball (tests/core/test_hollow.py's family, h 6 mm) has surface nodes
+    only at its ends and middle: no stem node lies one to three elements off the junction, so
+    the member thickness from nearby nodes was the ball's (23.05 mm on seed 1) and the hot spot
+    read the ball. Each sharp edge's two faces bound its two members: the thinner, the wall
+    across the stem's face, is the stem's diameter at every edge of the junction and of the
+    root, within 10 % (its 24-gon's flat-to-flat 2r·cos(7.5°) to 2r)."""
+    from test_hollow import _ball_family, ball_on_stem
+
+    shape = _ball_family(seed)
+    surf, centre, base_top = ball_on_stem(**shape)
+    tm = tetmesh.tetrahedralize(surf, 6.0)
+    g = judged_stress.BoundaryGeometry(tm.nodes, tm.boundary)
+    mid = g.nodes[g.edge_nodes].mean(axis=1)
+    at_ball = np.linalg.norm(mid - centre, axis=1) < shape["ball_r"] + 1.0
+    at_root = np.abs(mid[:, 2] - base_top) < 1e-6
+    assert at_ball.sum() >= 12 and at_root.sum() >= 12
+    d = 2.0 * shape["stem_r"]
+    t = np.array([g.edge_member_thickness(k) for k in np.flatnonzero(at_ball | at_root)])
+    assert np.all(t > 0.9 * d * np.cos(np.pi / 24)) and np.all(t < 1.1 * d), (t.min(), t.max(), d)
+    # and the judgement of the standing part reads no hot spot there on the ball
+    from stressrelief.core import analysis
+
+    opts = analysis.AnalysisOptions(material="SLA resin", orientations=1, grips=0,
+                                    mesh_size_mm=6.0, stress_judgement="hot_spot")
+    (case,) = analysis.analyze(surf, opts).cases
+    near = [r for r in case.stress_raisers
+            if np.linalg.norm(r.location_mm - centre) < shape["ball_r"] + 1.0]
+    assert all(r.thickness_mm < 1.1 * d for r in near), [r.thickness_mm for r in near]
