@@ -391,13 +391,28 @@ def test_tetgen_in_a_child_process_is_the_same_and_a_crash_is_one_error(monkeypa
         tetmesh._tetgen_tets(surf.vertices, surf.faces, "pq1.5/12a5Q", in_child=True)
 
 
-def test_a_mesh_with_a_flat_tet_is_a_failed_try():
-    """Family seed 15: merged makes one tet flat to round-off (6 V / L³ = 2.7e-15), which the
-    Jacobian check refuses; the cascade takes the next variant (in a child) instead of failing."""
+def test_a_mesh_with_a_flat_tet_is_a_failed_try(monkeypatch):
+    """A tet flat to round-off, which the Jacobian check refuses, makes its try a failed one;
+    the cascade takes the next variant (in a child) instead of failing. Whether TetGen makes
+    such a tet depends on the machine's round-off (family seed 15's merged try made one, 6 V / L³
+    = 2.7e-15, on one CPU and none on another), so the flat tet is put into merged's output:
+    a tet on three corners of a real one and their centroid."""
     from stressrelief.core import weak_figures
 
     fig = weak_figures.weak_figure(15).surface
+    real = tetmesh._tetgen_tets
+
+    def merged_with_a_flat_tet(v, f, switches, holes=(), in_child=None, timeout_s=None):
+        nodes, tets4 = real(v, f, switches, holes, in_child, timeout_s)
+        if "M" in switches or "Y" in switches:  # only the merged variant
+            return nodes, tets4
+        a, b, c = tets4[0, :3]
+        nodes = np.vstack([nodes, nodes[[a, b, c]].mean(axis=0)])
+        return nodes, np.vstack([tets4, [a, b, c, len(nodes) - 1]])
+
+    monkeypatch.setattr(tetmesh, "_tetgen_tets", merged_with_a_flat_tet)
     tm = tetmesh.tetrahedralize(fig, mesh_size_mm=10.0)
+    assert tetmesh.cascade_order(tm.surface)[0] == "merged"
     assert [(t["variant"], t["outcome"]) for t in tm.tetgen_tries] == [("merged", "flat_tets"),
                                                                        ("MY", "ok")]
     assert tm.volume_mm3() == pytest.approx(tm.surface.volume_mm3, rel=1e-6)
