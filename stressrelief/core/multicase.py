@@ -111,17 +111,12 @@ class MultiCaseSolver(SpringCases, FetiRoute, SchurPlan):
         3×3 blocks per node pair) when the masks are whole nodes, else on the dof graph."""
         cm = import_cholmod()
         last = np.zeros(self.n, dtype=bool) if last is None else last
-        if self.node_order is not None and self.n % 3 == 0:
-            # the whole-model node order serves any fixed set, whole nodes or single dofs (the
-            # six pins of a rest or spring base): a node keeps its place while any of its dofs
-            # is free. METIS on the dof graph of a pinned base took 3-5 s per factorization of
-            # 220-270k dofs (1 thread) to save 4-5 % of its flops (0.3-0.5 s)
+        if self._node_aligned(fixed) and self._node_aligned(last) and self.node_order is not None:
             if not isinstance(self.node_order, np.ndarray):
                 self.node_order = np.asarray(self.node_order.result())
-            p = self.node_order[~fixed.reshape(-1, 3).all(axis=1)[self.node_order]]
-            d = (3 * p[:, None] + np.arange(3)).ravel()
-            d = d[~fixed[d]]
-            return np.concatenate([d[~last[d]], d[last[d]]])
+            p = self.node_order[~fixed[3 * self.node_order]]
+            p = np.concatenate([p[~last[3 * p]], p[last[3 * p]]])
+            return (3 * p[:, None] + np.arange(3)).ravel()
         if self._node_aligned(fixed) and self._node_aligned(last):
             if self._nodes_graph is None and self.blocks is not None:
                 self._nodes_graph = self.blocks.graph()
