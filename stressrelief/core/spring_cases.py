@@ -43,13 +43,18 @@ class SpringCases:
         self.kept_base = self.reusable_base = None
 
     @staticmethod
-    def _base_serves(mask, always, modes, spring_dofs):
+    def _six_pins(mask, always, modes):
+        """Does ``mask`` hold, besides ``always``, exactly six dofs that remove every rigid
+        motion (``modes``: the near-nullspace with ``always`` zeroed)?"""
+        held = mask & ~always
+        return bool(np.count_nonzero(held) == 6 and np.linalg.matrix_rank(modes[held]) == 6)
+
+    @classmethod
+    def _base_serves(cls, mask, always, modes, spring_dofs):
         """Can the pinned base ``mask`` carry these spring cases: it holds every dof they all
         hold, six more that remove every rigid motion, and none of their spring dofs."""
-        held = mask & ~always
-        return bool(np.array_equal(mask & always, always) and np.count_nonzero(held) == 6
-                    and not (held & spring_dofs).any()
-                    and np.linalg.matrix_rank(modes[held]) == 6)
+        return bool(np.array_equal(mask & always, always) and cls._six_pins(mask, always, modes)
+                    and not (mask & ~always & spring_dofs).any())
 
     #: CG iterations after which a spring case is solved by the exact block elimination
     SPRING_MAX_ITERATIONS = 200
@@ -90,9 +95,7 @@ class SpringCases:
         base = None
         for m in sorted({fixed_masks[i].tobytes(): fixed_masks[i] for i in other}.values(),
                         key=lambda m: int(m.sum())):
-            held = m & ~always
-            if (int(np.count_nonzero(held)) == 6
-                    and np.linalg.matrix_rank(modes[held]) == 6):
+            if self._six_pins(m, always, modes):
                 base = m
                 break
         spring_dofs = np.logical_or.reduce([fixed_masks[i] for i in sp_idx]) & ~always
